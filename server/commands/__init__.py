@@ -1,0 +1,1 @@
+"""Subcommands of the ``clp`` command line, one module per family."""

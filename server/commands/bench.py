@@ -1,0 +1,25 @@
+"""``clp bench ...``: benchmarks whose figures go in BENCHMARKS.md.
+
+Each benchmark is a module ``server.bench.<name>`` with
+``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+
+#: Benchmarks and their one-line help.
+BENCHMARKS: dict[str, str] = {
+    "lwpr": "LWPR accuracy and speed on the reference library's benchmark data",
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser("bench", help="run a benchmark (figures for BENCHMARKS.md)")
+    bench_sub = parser.add_subparsers(dest="bench", metavar="BENCHMARK", required=True)
+    for name, help_text in BENCHMARKS.items():
+        p = bench_sub.add_parser(name, help=help_text, description=help_text)
+        module = importlib.import_module(f"server.bench.{name}")
+        module.add_arguments(p)
+        p.set_defaults(func=module.run)
