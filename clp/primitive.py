@@ -49,13 +49,19 @@ class PrimitiveConfig:
     moving tangentially) loses its forcing term with a 4-s time constant, so a
     false fixed point cannot hold it forever, while a normal 1-s reach keeps
     w_f above ~0.8."""
-    p2: float = -25.0
-    """Gompertz growth rate (s/m). Negative so that h rises with ṙ; the
-    transition from "approaching" to "moving away" spans about ±0.1 m/s."""
+    p2: float = -10.0
+    """Gompertz growth rate, in s per length scale (h takes ṙ/ℓ). Negative so
+    that h rises with ṙ; with ℓ = 0.4 m the transition from "approaching" to
+    "moving away" spans about ±0.1 m/s."""
     dt: float = 0.01
     """Integration step (s): the paper's 100-Hz loop."""
-    goal_radius: float = 1e-3
-    """ε (m) in ṙ = ẋ·(x − g)/√(‖x − g‖² + ε²): keeps eq. 9 finite at the goal."""
+    length_scale: float = 0.4
+    """ℓ (m): the reach amplitude that p2 and goal_radius refer to. Learning sets
+    it from the data (median onset-to-goal distance), which makes the whole
+    primitive invariant to the length unit (mm or m)."""
+    goal_radius: float = 0.0025
+    """ε, in units of ℓ, in ṙ = ẋ·(x − g)/√(‖x − g‖² + ε²): keeps eq. 9 finite
+    at the goal (1 mm for ℓ = 0.4 m)."""
     wf_min: float = 0.02
     """Smallest w_f that eq. 10 divides by; samples below it carry no
     information about f (their w_f·f is ~0) and are left out of learning."""
@@ -73,20 +79,22 @@ class PrimitiveConfig:
             raise ValueError(f"p2 must be < 0 (h increasing in ṙ), got {self.p2}")
         if not self.dt > 0:
             raise ValueError(f"dt must be > 0, got {self.dt}")
+        if not self.length_scale > 0:
+            raise ValueError(f"length_scale must be > 0, got {self.length_scale}")
         if not self.goal_radius > 0:
             raise ValueError(f"goal_radius must be > 0, got {self.goal_radius}")
         if not 0 < self.wf_min < 1:
             raise ValueError(f"wf_min must be in (0, 1), got {self.wf_min}")
 
 
-def radial_velocity(x: Array, v: Array, g: Array, goal_radius: float = 1e-3) -> Array:
+def radial_velocity(x: Array, v: Array, g: Array, goal_radius: float) -> Array:
     """ṙ, the rate of change of the distance to the goal (eq. 9), made finite at g.
 
     Args:
         x: positions, shape (..., d).
         v: velocities, shape (..., d).
         g: goal, shape (d,) or (..., d).
-        goal_radius: ε (m) of the regularised norm.
+        goal_radius: ε of the regularised norm, in the units of x.
 
     Returns:
         ṙ, shape (...,).
@@ -96,9 +104,10 @@ def radial_velocity(x: Array, v: Array, g: Array, goal_radius: float = 1e-3) -> 
 
 
 def penalty_rate(rdot: Array | float, config: PrimitiveConfig) -> Array:
-    """The instantaneous penalty h(ṙ) = p0 exp(p1 exp(p2 ṙ)) of eq. 8 (1/s)."""
+    """The instantaneous penalty h(ṙ) = p0 exp(p1 exp(p2 ṙ/ℓ)) of eq. 8 (1/s)."""
     # Clip the inner exponent: far negative ṙ would overflow exp(p2 ṙ); h is ~0 there.
-    inner = np.exp(np.minimum(config.p2 * np.asarray(rdot, dtype=float), 50.0))
+    scaled = config.p2 * np.asarray(rdot, dtype=float) / config.length_scale
+    inner = np.exp(np.minimum(scaled, 50.0))
     return config.p0 * np.exp(config.p1 * inner)
 
 
@@ -114,7 +123,7 @@ def weighting_factor(t: Array, x: Array, v: Array, g: Array, config: PrimitiveCo
     Returns:
         w_f, shape (n,), with w_f[0] = 1, non-increasing.
     """
-    h = penalty_rate(radial_velocity(x, v, g, config.goal_radius), config)
+    h = penalty_rate(radial_velocity(x, v, g, config.goal_radius * config.length_scale), config)
     integral = np.concatenate([[0.0], np.cumsum(0.5 * (h[1:] + h[:-1]) * np.diff(t))])
     return np.exp(-integral)
 
@@ -201,7 +210,7 @@ def step(
     """
     dt = config.dt if dt is None else dt
     f, support = forcing(goal_centred_state(state.x, state.v, state.g))
-    rdot = radial_velocity(state.x, state.v, state.g, config.goal_radius)
+    rdot = radial_velocity(state.x, state.v, state.g, config.goal_radius * config.length_scale)
     a = acceleration(state.x, state.v, state.g, state.wf * support, f, config)
     state.penalty_integral = state.penalty_integral + penalty_rate(rdot, config) * dt
     state.v = state.v + a * dt
@@ -266,7 +275,9 @@ class Generator:
         x = np.asarray(x, dtype=float)
         v = np.asarray(v, dtype=float)
         f, support = self.forcing(goal_centred_state(x, v, self.goal)[None])
-        rdot = float(radial_velocity(x, v, self.goal, self.config.goal_radius))
+        rdot = float(
+            radial_velocity(x, v, self.goal, self.config.goal_radius * self.config.length_scale)
+        )
         a = acceleration(x, v, self.goal, self.wf * float(support[0]), f[0], self.config)
         self.penalty_integral += float(penalty_rate(rdot, self.config)) * dt
         return a

@@ -1,0 +1,197 @@
+"""Preprocessing of observed trajectories: smoothing, derivatives, movement onset and end.
+
+Two variants with the same meaning:
+
+* offline (training): zero-phase Savitzky–Golay smoothing and derivatives, so
+  that nothing is shifted in time (§III.B);
+* causal (online recognition): a local polynomial fitted to the samples up to
+  now and evaluated at the newest one, using the real time stamps, so missing
+  samples and irregular rates need no special case.
+
+The onset and end of a movement are where the speed crosses a threshold: the
+paper's 0.05 m/s, or a fraction of the typical peak speed for data sets whose
+speeds are far from a human arm's (see :func:`speed_threshold`).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_coeffs
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Smoothing and onset parameters shared by training and recognition."""
+
+    window_s: float = 0.11
+    """Length (s) of the offline Savitzky–Golay window (11 samples at 100 Hz):
+    long enough to keep 1–2 mm marker noise from dominating the derivatives,
+    short against the ~1-s reach."""
+    order: int = 3
+    """Polynomial order of the offline filter (keeps the bell-shaped speed peak)."""
+    causal_window_s: float = 0.07
+    """Length (s) of the causal window: trades lag-free noise for variance."""
+    causal_order: int = 2
+    """Polynomial order of the causal fit (quadratic: unbiased velocity)."""
+    onset_speed: float = 0.05
+    """The paper's speed threshold (m/s) for the start and end of a movement."""
+    relative_onset: float = 0.05
+    """Threshold as a fraction of the data set's median peak speed; the smaller
+    of the two applies, so human-arm data (peaks ~1 m/s) use the paper's rule."""
+
+    def __post_init__(self) -> None:
+        if not self.window_s > 0:
+            raise ValueError(f"window_s must be > 0, got {self.window_s}")
+        if not self.causal_window_s > 0:
+            raise ValueError(f"causal_window_s must be > 0, got {self.causal_window_s}")
+        if self.order < 1 or self.causal_order < 1:
+            raise ValueError("order and causal_order must be >= 1")
+        if not self.onset_speed > 0:
+            raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
+        if not 0 < self.relative_onset < 1:
+            raise ValueError(f"relative_onset must be in (0, 1), got {self.relative_onset}")
+
+
+def speed_threshold(peak_speeds: Array, config: SmoothingConfig) -> float:
+    """Onset/end threshold for a data set whose movements have these peak speeds."""
+    peak = float(np.median(np.asarray(peak_speeds, dtype=float)))
+    return min(config.onset_speed, config.relative_onset * peak)
+
+
+def fill_gaps(t: Array, x: Array) -> Array:
+    """Linearly interpolate missing rows (NaN) of x; leading/trailing gaps take the edge value.
+
+    Args:
+        t: time stamps, shape (n,).
+        x: positions with NaN rows for missing samples, shape (n, d).
+
+    Raises:
+        ValueError: if no sample is present.
+    """
+    seen = ~np.isnan(x).any(axis=1)
+    if not seen.any():
+        raise ValueError("the trajectory has no observed sample")
+    out = np.empty_like(x, dtype=float)
+    for j in range(x.shape[1]):
+        out[:, j] = np.interp(t, t[seen], x[seen, j])
+    return out
+
+
+def smooth_derivatives(t: Array, x: Array, config: SmoothingConfig) -> tuple[Array, Array, Array]:
+    """Zero-phase smoothed position, velocity and acceleration (offline).
+
+    Savitzky–Golay with the sampling interval taken as the median of ``diff(t)``;
+    edges use the same polynomial fitted to the nearest full window.
+
+    Args:
+        t: time stamps, shape (n,), roughly uniform.
+        x: positions, shape (n, d); NaN rows are interpolated first.
+
+    Returns:
+        (x, ẋ, ẍ), each shape (n, d).
+    """
+    t = np.asarray(t, dtype=float)
+    x = fill_gaps(t, np.asarray(x, dtype=float))
+    n = len(t)
+    dt = float(np.median(np.diff(t)))
+    half = max(round(config.window_s / dt / 2), (config.order + 2) // 2)
+    window = 2 * half + 1
+    if n < window:
+        raise ValueError(f"trajectory of {n} samples is shorter than the {window}-sample window")
+    outputs = []
+    for deriv in range(3):
+        coeffs = savgol_coeffs(window, config.order, deriv=deriv, delta=dt, use="dot")
+        out = np.empty_like(x)
+        # np.correlate-style sliding dot product via stride tricks, all columns at once.
+        windows = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (n-w+1, d, w)
+        out[half : n - half] = windows @ coeffs
+        # Edges: fit the polynomial to the first/last full window, evaluate inside it.
+        for lo, idx in ((0, range(half)), (n - window, range(n - half, n))):
+            seg_t = t[lo : lo + window] - t[lo + half]
+            coef = np.polynomial.polynomial.polyfit(seg_t, x[lo : lo + window], config.order)
+            for i in idx:
+                out[i] = _poly_derivative_at(coef, t[i] - t[lo + half], deriv)
+        outputs.append(out)
+    return outputs[0], outputs[1], outputs[2]
+
+
+def _poly_derivative_at(coef: Array, tau: float, deriv: int) -> Array:
+    """The ``deriv``-th derivative at tau of polynomials with coefficients coef (p+1, d)."""
+    c = coef
+    for _ in range(deriv):
+        c = np.polynomial.polynomial.polyder(c)
+    return np.polynomial.polynomial.polyval(tau, c)
+
+
+def movement_segment(speed: Array, threshold: float) -> tuple[int, int]:
+    """Indices of the first and last sample whose speed exceeds the threshold.
+
+    Returns:
+        (onset, end) with onset <= end, both inclusive.
+
+    Raises:
+        ValueError: if the speed never exceeds the threshold.
+    """
+    above = np.flatnonzero(np.asarray(speed) > threshold)
+    if above.size == 0:
+        raise ValueError(f"the speed never exceeds the threshold of {threshold:.4g}")
+    return int(above[0]), int(above[-1])
+
+
+class CausalEstimator:
+    """Position and velocity at the newest sample from the samples up to now.
+
+    A polynomial of ``config.causal_order`` is least-squares fitted to the
+    samples of the last ``config.causal_window_s`` seconds (real time stamps)
+    and evaluated at the newest one. Missing samples are simply absent.
+    """
+
+    def __init__(self, config: SmoothingConfig) -> None:
+        self.config = config
+        self._samples: deque[tuple[float, Array]] = deque()
+
+    def reset(self) -> None:
+        """Forget every sample."""
+        self._samples.clear()
+
+    def add(self, t: float, x: Array) -> tuple[Array, Array] | None:
+        """Add an observed sample; return (x̂, v̂) at t, or None while too few samples.
+
+        Args:
+            t: time stamp (s), larger than the previous one.
+            x: observed position, shape (d,).
+        """
+        self._samples.append((float(t), np.asarray(x, dtype=float)))
+        while self._samples and self._samples[0][0] < t - self.config.causal_window_s - 1e-9:
+            self._samples.popleft()
+        if len(self._samples) < self.config.causal_order + 2:
+            return None
+        ts = np.fromiter((s[0] for s in self._samples), float, len(self._samples)) - t
+        xs = np.stack([s[1] for s in self._samples])
+        vander = np.vander(ts, self.config.causal_order + 1, increasing=True)
+        coef, *_ = np.linalg.lstsq(vander, xs, rcond=None)
+        return coef[0], coef[1]
+
+
+def causal_states(t: Array, x: Array, config: SmoothingConfig) -> tuple[Array, Array]:
+    """Run :class:`CausalEstimator` over a whole trajectory (NaN rows are missing).
+
+    Returns:
+        (x̂, v̂), each shape (n, d), NaN where no estimate is available.
+    """
+    est = CausalEstimator(config)
+    xs = np.full_like(np.asarray(x, dtype=float), np.nan)
+    vs = np.full_like(xs, np.nan)
+    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
+        if np.isnan(xi).any():
+            continue
+        out = est.add(ti, xi)
+        if out is not None:
+            xs[i], vs[i] = out
+    return xs, vs

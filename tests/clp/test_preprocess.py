@@ -1,0 +1,75 @@
+"""Smoothing, derivatives and the onset rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clp.preprocess import (
+    CausalEstimator,
+    SmoothingConfig,
+    causal_states,
+    fill_gaps,
+    movement_segment,
+    smooth_derivatives,
+    speed_threshold,
+)
+from tests.helpers import assert_close
+
+
+def test_derivatives_of_a_cubic_are_exact_everywhere():
+    t = np.arange(0, 1.5, 0.01)
+    x = np.stack([t**3 - t, 2 * t**2], axis=1)
+    xs, v, a = smooth_derivatives(t, x, SmoothingConfig())
+    assert_close(xs, x, atol=1e-9)
+    assert_close(v, np.stack([3 * t**2 - 1, 4 * t], axis=1), atol=1e-8)
+    assert_close(a, np.stack([6 * t, 4 + 0 * t], axis=1), atol=1e-6)
+
+
+def test_offline_smoothing_does_not_shift_time():
+    t = np.arange(0, 2, 0.01)
+    bell = np.exp(-(((t - 1.0) / 0.15) ** 2))[:, None]
+    noisy = bell + np.random.default_rng(0).normal(0, 0.002, bell.shape)
+    xs, _, _ = smooth_derivatives(t, noisy, SmoothingConfig())
+    assert abs(t[np.argmax(xs[:, 0])] - 1.0) <= 0.01
+
+
+def test_causal_estimate_is_exact_for_a_quadratic_and_uses_only_the_past():
+    t = np.arange(0, 1, 0.01)
+    x = np.stack([1 + 2 * t - 3 * t**2], axis=1)
+    xs, vs = causal_states(t, x, SmoothingConfig())
+    ok = ~np.isnan(xs[:, 0])
+    assert ok[10:].all()
+    assert_close(xs[ok], x[ok], atol=1e-9)
+    assert_close(vs[ok, 0], 2 - 6 * t[ok], atol=1e-8)
+    # Changing the future leaves the present estimate unchanged.
+    x2 = x.copy()
+    x2[60:] += 1.0
+    xs2, _ = causal_states(t, x2, SmoothingConfig())
+    assert_close(xs2[:60], xs[:60])
+
+
+def test_causal_estimator_skips_missing_samples():
+    est = CausalEstimator(SmoothingConfig())
+    outs = [est.add(0.01 * i, np.array([0.5 * 0.01 * i])) for i in range(10)]
+    assert outs[0] is None
+    assert outs[-1] is not None
+    assert outs[-1][1][0] == pytest.approx(0.5)
+
+
+def test_fill_gaps_interpolates():
+    t = np.arange(5.0)
+    x = np.array([[0.0], [np.nan], [2.0], [np.nan], [np.nan]])
+    assert_close(fill_gaps(t, x)[:, 0], [0, 1, 2, 2, 2])
+    with pytest.raises(ValueError, match="no observed sample"):
+        fill_gaps(t, np.full((5, 1), np.nan))
+
+
+def test_movement_segment_and_threshold():
+    speed = np.array([0.0, 0.01, 0.2, 0.5, 0.2, 0.04, 0.0])
+    assert movement_segment(speed, 0.05) == (2, 4)
+    with pytest.raises(ValueError, match="never exceeds"):
+        movement_segment(speed, 1.0)
+    cfg = SmoothingConfig()
+    assert speed_threshold(np.array([1.0, 1.2]), cfg) == 0.05
+    assert speed_threshold(np.array([0.1, 0.1]), cfg) == pytest.approx(0.005)
