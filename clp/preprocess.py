@@ -29,16 +29,21 @@ Array = NDArray[np.float64]
 class SmoothingConfig:
     """Smoothing and onset parameters shared by training and recognition."""
 
-    window_s: float = 0.11
-    """Length (s) of the offline Savitzky–Golay window (11 samples at 100 Hz):
-    long enough to keep 1–2 mm marker noise from dominating the derivatives,
-    short against the ~1-s reach."""
+    window_s: float = 0.25
+    """Length (s) of the offline Savitzky–Golay window (25 samples at 100 Hz).
+    Eq. 10 needs ẍ: with 1–2 mm marker noise an 11-sample window leaves
+    acceleration noise of ~0.7 m/s², this one ~0.05 m/s², while a cubic over
+    0.25 s still follows the bell-shaped speed of a ~1-s reach."""
     order: int = 3
     """Polynomial order of the offline filter (keeps the bell-shaped speed peak)."""
-    causal_window_s: float = 0.07
-    """Length (s) of the causal window: trades lag-free noise for variance."""
-    causal_order: int = 2
-    """Polynomial order of the causal fit (quadratic: unbiased velocity)."""
+    causal_window_s: float = 0.15
+    """Length (s) of the causal window. With ~1 mm (correlated) marker noise a
+    line over 0.15 s keeps the speed at rest below 0.05 m/s (max 0.048 on the
+    paper-protocol test set), while 0.10 s does not (0.064)."""
+    causal_order: int = 1
+    """Polynomial order of the causal fit. A line: a quadratic's slope at the
+    end of its window is several times noisier; the line's lag (~half the
+    window) delays the detected onset by ~70 ms."""
     onset_speed: float = 0.05
     """The paper's speed threshold (m/s) for the start and end of a movement."""
     relative_onset: float = 0.05
@@ -130,18 +135,28 @@ def _poly_derivative_at(coef: Array, tau: float, deriv: int) -> Array:
 
 
 def movement_segment(speed: Array, threshold: float) -> tuple[int, int]:
-    """Indices of the first and last sample whose speed exceeds the threshold.
+    """The movement: the run of samples above the threshold around the peak speed.
+
+    Taking the run that contains the peak (rather than the first and last
+    samples above the threshold) keeps a noisy sample in the rest before or
+    after the reach from being taken for its start or end.
 
     Returns:
-        (onset, end) with onset <= end, both inclusive.
+        (onset, end), inclusive indices with onset <= end.
 
     Raises:
         ValueError: if the speed never exceeds the threshold.
     """
-    above = np.flatnonzero(np.asarray(speed) > threshold)
-    if above.size == 0:
+    speed = np.asarray(speed, dtype=float)
+    peak = int(np.nanargmax(speed)) if np.isfinite(speed).any() else 0
+    if not speed[peak] > threshold:
         raise ValueError(f"the speed never exceeds the threshold of {threshold:.4g}")
-    return int(above[0]), int(above[-1])
+    below = np.flatnonzero(~(speed > threshold))
+    before = below[below < peak]
+    after = below[below > peak]
+    onset = int(before[-1]) + 1 if before.size else 0
+    end = int(after[0]) - 1 if after.size else len(speed) - 1
+    return onset, end
 
 
 class CausalEstimator:
@@ -149,7 +164,10 @@ class CausalEstimator:
 
     A polynomial of ``config.causal_order`` is least-squares fitted to the
     samples of the last ``config.causal_window_s`` seconds (real time stamps)
-    and evaluated at the newest one. Missing samples are simply absent.
+    and evaluated at the newest one. Missing samples are simply absent. No
+    estimate is given until the samples span 3/4 of the window (at the start,
+    and again after a gap): a fit to a few noisy samples would report speeds
+    far above the onset threshold while the hand is at rest.
     """
 
     def __init__(self, config: SmoothingConfig) -> None:
@@ -170,7 +188,11 @@ class CausalEstimator:
         self._samples.append((float(t), np.asarray(x, dtype=float)))
         while self._samples and self._samples[0][0] < t - self.config.causal_window_s - 1e-9:
             self._samples.popleft()
-        if len(self._samples) < self.config.causal_order + 2:
+        span = t - self._samples[0][0]
+        if (
+            len(self._samples) < self.config.causal_order + 2
+            or span < 0.75 * self.config.causal_window_s
+        ):
             return None
         ts = np.fromiter((s[0] for s in self._samples), float, len(self._samples)) - t
         xs = np.stack([s[1] for s in self._samples])

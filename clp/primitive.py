@@ -42,17 +42,18 @@ class PrimitiveConfig:
     the time scale of a human reach (same K as the LWPR reach benchmark)."""
     D: float = 10.0
     """Damping (1/s). 2√K: critically damped, so the spring never overshoots g."""
-    p0: float = 20.0
-    """Upper asymptote of h (1/s): moving away from g halves w_f in ~35 ms."""
-    p1: float = -4.4
-    """Gompertz displacement. h(0) = p0·e^{p1} ≈ 0.25/s: a system at rest (or
-    moving tangentially) loses its forcing term with a 4-s time constant, so a
-    false fixed point cannot hold it forever, while a normal 1-s reach keeps
-    w_f above ~0.8."""
-    p2: float = -10.0
+    p0: float = 5.0
+    """Upper asymptote of h (1/s): moving away from g steadily removes the
+    forcing term with a 0.2-s time constant."""
+    p1: float = -3.9
+    """Gompertz displacement. h(0) = p0·e^{p1} ≈ 0.1/s: a system at rest (or
+    moving tangentially) loses its forcing term with a 10-s time constant, so a
+    false fixed point cannot hold it forever, while human reaches (which
+    barely move away from their goal) keep w_f above ~0.85 (measured on the
+    paper-protocol set)."""
+    p2: float = -3.45
     """Gompertz growth rate, in s per length scale (h takes ṙ/ℓ). Negative so
-    that h rises with ṙ; with ℓ = 0.4 m the transition from "approaching" to
-    "moving away" spans about ±0.1 m/s."""
+    that h rises with ṙ; h = p0/2 at ṙ = ℓ/2 per second (0.2 m/s for ℓ = 0.4 m)."""
     dt: float = 0.01
     """Integration step (s): the paper's 100-Hz loop."""
     length_scale: float = 0.4

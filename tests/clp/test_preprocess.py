@@ -37,22 +37,23 @@ def test_offline_smoothing_does_not_shift_time():
 def test_causal_estimate_is_exact_for_a_quadratic_and_uses_only_the_past():
     t = np.arange(0, 1, 0.01)
     x = np.stack([1 + 2 * t - 3 * t**2], axis=1)
-    xs, vs = causal_states(t, x, SmoothingConfig())
+    xs, vs = causal_states(t, x, SmoothingConfig(causal_order=2))
     ok = ~np.isnan(xs[:, 0])
-    assert ok[10:].all()
+    assert ok[16:].all()
     assert_close(xs[ok], x[ok], atol=1e-9)
     assert_close(vs[ok, 0], 2 - 6 * t[ok], atol=1e-8)
     # Changing the future leaves the present estimate unchanged.
     x2 = x.copy()
     x2[60:] += 1.0
-    xs2, _ = causal_states(t, x2, SmoothingConfig())
+    xs2, _ = causal_states(t, x2, SmoothingConfig(causal_order=2))
     assert_close(xs2[:60], xs[:60])
 
 
 def test_causal_estimator_skips_missing_samples():
     est = CausalEstimator(SmoothingConfig())
-    outs = [est.add(0.01 * i, np.array([0.5 * 0.01 * i])) for i in range(10)]
+    outs = [est.add(0.01 * i, np.array([0.5 * 0.01 * i])) for i in range(30) if i != 20]
     assert outs[0] is None
+    assert outs[10] is None  # the window is not yet 3/4 full
     assert outs[-1] is not None
     assert outs[-1][1][0] == pytest.approx(0.5)
 
@@ -67,6 +68,9 @@ def test_fill_gaps_interpolates():
 
 def test_movement_segment_and_threshold():
     speed = np.array([0.0, 0.01, 0.2, 0.5, 0.2, 0.04, 0.0])
+    assert movement_segment(speed, 0.05) == (2, 4)
+    # A noisy sample in the rest is not the movement's start or end.
+    speed = np.array([0.07, 0.01, 0.2, 0.5, 0.2, 0.04, 0.06, 0.0])
     assert movement_segment(speed, 0.05) == (2, 4)
     with pytest.raises(ValueError, match="never exceeds"):
         movement_segment(speed, 1.0)

@@ -1,0 +1,344 @@
+"""Online recognition by mental simulation (§II.D, §IV–VI, eq. 11–12).
+
+When the observed hand starts moving, every action–object hypothesis is
+simulated forward from the first observed state with the learned CLPs. As the
+observation unfolds, each hypothesis accumulates the distance between its
+simulated position and the observed one at the closest time stamp (eq. 11);
+the recognition signals are a softmax of the negative errors (eq. 12), and a
+decision is taken once rs_top1 / rs_top2 > Υ.
+
+Normalisation of eq. 11. As written the sum runs over samples and adds
+lengths, so the decision would depend on the sampling rate and the length
+unit. Here the sum is an integral over time, divided by the model set's
+length scale ℓ (median onset-to-goal distance of its training data) and by a
+time constant τ:
+
+    err_i(t_c) = 1/(ℓ τ) ∫_{t0}^{t_c} ‖x̂_i(t) − x(t)‖ dt
+
+so the same data in mm or m, at 100 or 200 Hz, give the same decisions. With
+positions in metres at 100 Hz the paper's sum equals this with ℓ τ = 0.01 m·s.
+Each observed sample weighs the nominal sample interval (the median of the
+recent intervals), so an occlusion gap adds nothing (§V).
+
+The recognizer is causal: at time t it has seen only the samples up to t, and
+positions and velocities come from :class:`~clp.preprocess.CausalEstimator`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from clp.learning import ModelSet
+from clp.preprocess import CausalEstimator
+from clp.primitive import PrimitiveState, step
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RecognitionConfig:
+    """Parameters of online recognition."""
+
+    threshold: float = 4.0
+    """Υ: decide when rs_top1 / rs_top2 exceeds it (the paper's Υ = 4)."""
+    error_time_constant: float = 0.02
+    """τ (s) of the error normalisation; with ℓ ≈ 0.45 m, ℓ τ ≈ 0.009 m·s,
+    close to the paper's effective 0.01 m·s (metres summed at 100 Hz)."""
+    horizon_s: float = 6.0
+    """Length (s) of the mental simulation; later samples compare with its end."""
+    onset_speed: float | None = None
+    """Speed that starts the observation; None takes the model set's."""
+
+    def __post_init__(self) -> None:
+        if not self.threshold >= 1:
+            raise ValueError(f"threshold must be >= 1, got {self.threshold}")
+        if not self.error_time_constant > 0:
+            raise ValueError(f"error_time_constant must be > 0, got {self.error_time_constant}")
+        if not self.horizon_s > 0:
+            raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
+        if self.onset_speed is not None and not self.onset_speed > 0:
+            raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    """An action performed on an object, with the goal it implies."""
+
+    action: str
+    object: str
+    goal: Array
+
+    @property
+    def label(self) -> str:
+        """The paper's notation, e.g. ``L(LO)``."""
+        return f"{self.action}({self.object})"
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A recognition decision."""
+
+    index: int
+    """Index of the chosen hypothesis."""
+    action: str
+    object: str
+    t: float
+    """Time stamp of the sample that triggered it."""
+    signals: Array
+    """Recognition signals at that moment, shape (n_hypotheses,)."""
+
+    @property
+    def label(self) -> str:
+        """E.g. ``L(LO)``."""
+        return f"{self.action}({self.object})"
+
+
+@dataclass(frozen=True)
+class RecognitionStep:
+    """What the recognizer knows after one sample."""
+
+    t: float
+    started: bool
+    errors: Array
+    """Normalised cumulative errors, shape (n_hypotheses,) (zeros before onset)."""
+    signals: Array
+    """Recognition signals rs (eq. 12), shape (n_hypotheses,); uniform before onset."""
+    decision: Decision | None
+    """The decision, once taken (it then stays)."""
+
+
+def recognition_signals(errors: Array) -> Array:
+    """rs_i = exp(−err_i) / Σ_j exp(−err_j) (eq. 12), computed stably."""
+    e = np.asarray(errors, dtype=float)
+    w = np.exp(-(e - e.min()))
+    return w / w.sum()
+
+
+def decide(errors: Array, threshold: float) -> int | None:
+    """Index of the top hypothesis if rs_top1 / rs_top2 > Υ, else None.
+
+    The ratio of two signals is exp(err_2 − err_1), so this compares errors.
+    """
+    if len(errors) < 2:
+        return 0
+    order = np.argsort(errors, kind="stable")
+    return int(order[0]) if errors[order[1]] - errors[order[0]] > np.log(threshold) else None
+
+
+def hypotheses(model_set: ModelSet, objects: Mapping[str, Array]) -> list[Hypothesis]:
+    """Every action × object pair (actions outer, objects inner)."""
+    return [
+        Hypothesis(a, o, model_set.goal(a, np.asarray(p, dtype=float)))
+        for a in model_set.actions
+        for o, p in objects.items()
+    ]
+
+
+class OnlineRecognizer:
+    """Incremental recognizer: feed one sample at a time (the game loop's API)."""
+
+    def __init__(
+        self,
+        model_set: ModelSet,
+        objects: Mapping[str, Array],
+        config: RecognitionConfig | None = None,
+    ) -> None:
+        if not objects:
+            raise ValueError("at least one object position is needed")
+        self.model_set = model_set
+        self.config = config or RecognitionConfig()
+        self.hypotheses = hypotheses(model_set, objects)
+        self._dims = model_set.dims
+        for name, pos in objects.items():
+            if np.shape(pos) != (self._dims,):
+                raise ValueError(
+                    f"object {name!r} has shape {np.shape(pos)}, expected ({self._dims},)"
+                )
+        self._groups = [
+            (action, np.array([i for i, h in enumerate(self.hypotheses) if h.action == action]))
+            for action in model_set.actions
+        ]
+        self._forcings = {a: model_set.forcing(a) for a in model_set.actions}
+        self._onset_speed = self.config.onset_speed or model_set.onset_speed
+        self._scale = model_set.length_scale * self.config.error_time_constant
+        self._n_horizon = int(np.ceil(self.config.horizon_s / model_set.primitive.dt))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the observation: the next sample may start a new one."""
+        self._estimator = CausalEstimator(self.model_set.smoothing)
+        self._t_onset: float | None = None
+        self._t_prev: float | None = None
+        self._intervals: deque[float] = deque(maxlen=16)
+        self._state: PrimitiveState | None = None
+        self._rollout: list[Array] = []
+        self.errors = np.zeros(len(self.hypotheses))
+        self.decision: Decision | None = None
+
+    @property
+    def labels(self) -> list[str]:
+        """Hypothesis labels, e.g. ``["L(LO)", "L(RO)", ...]``."""
+        return [h.label for h in self.hypotheses]
+
+    @property
+    def onset_time(self) -> float | None:
+        """Time stamp at which the observation (mental simulation) started."""
+        return self._t_onset
+
+    @property
+    def rollouts(self) -> Array:
+        """Simulated positions so far, shape (n_steps, n_hypotheses, d)."""
+        if not self._rollout:
+            return np.zeros((0, len(self.hypotheses), self._dims))
+        return np.stack(self._rollout)
+
+    def simulate_until(self, t: float) -> Array:
+        """Extend the mental simulation to cover time t and return it (see ``rollouts``)."""
+        if self._t_onset is not None:
+            self._advance(self._index(t))
+        return self.rollouts
+
+    def feed(self, t: float, x: Array | None) -> RecognitionStep:
+        """Process one sample.
+
+        Args:
+            t: time stamp (s), increasing.
+            x: observed wrist position, shape (d,), or None (NaN) if not seen.
+        """
+        seen = x is not None and not np.isnan(np.asarray(x, dtype=float)).any()
+        if seen:
+            x = np.asarray(x, dtype=float)
+            if x.shape != (self._dims,):
+                raise ValueError(f"x has shape {x.shape}, expected ({self._dims},)")
+            self._observe(float(t), x)
+        return RecognitionStep(
+            t=float(t),
+            started=self._t_onset is not None,
+            errors=self.errors.copy(),
+            signals=recognition_signals(self.errors),
+            decision=self.decision,
+        )
+
+    def _observe(self, t: float, x: Array) -> None:
+        if self._t_prev is not None:
+            if t <= self._t_prev:
+                raise ValueError(f"time stamps must increase: {t} after {self._t_prev}")
+            self._intervals.append(t - self._t_prev)
+        weight = float(np.median(self._intervals)) if self._intervals else 0.0
+        if self._t_prev is not None:
+            weight = min(weight, t - self._t_prev)
+        self._t_prev = t
+        estimate = self._estimator.add(t, x)
+        if estimate is None:
+            return
+        x_hat, v_hat = estimate
+        if self._t_onset is None:
+            if np.linalg.norm(v_hat) <= self._onset_speed:
+                return
+            self._start(t, x_hat, v_hat)
+            return
+        k = self._index(t)
+        self._advance(k)
+        dist = np.linalg.norm(self._rollout[k] - x_hat, axis=1)
+        self.errors = self.errors + weight * dist / self._scale
+        if self.decision is None:
+            best = decide(self.errors, self.config.threshold)
+            if best is not None:
+                h = self.hypotheses[best]
+                self.decision = Decision(
+                    best, h.action, h.object, t, recognition_signals(self.errors)
+                )
+
+    def _start(self, t: float, x0: Array, v0: Array) -> None:
+        n = len(self.hypotheses)
+        goals = np.stack([h.goal for h in self.hypotheses])
+        self._state = PrimitiveState(np.tile(x0, (n, 1)), np.tile(v0, (n, 1)), goals)
+        self._t_onset = t
+        self._rollout = [self._state.x.copy()]
+
+    def _index(self, t: float) -> int:
+        assert self._t_onset is not None
+        k = int(round((t - self._t_onset) / self.model_set.primitive.dt))
+        return min(k, self._n_horizon)
+
+    def _advance(self, k: int) -> None:
+        assert self._state is not None
+        while len(self._rollout) <= k:
+            step(self._state, self._forcing, self.model_set.primitive)
+            self._rollout.append(self._state.x.copy())
+
+    def _forcing(self, z: Array) -> tuple[Array, Array]:
+        f = np.empty((z.shape[0], self._dims))
+        support = np.empty(z.shape[0])
+        for action, idx in self._groups:
+            f[idx], support[idx] = self._forcings[action](z[idx])
+        return f, support
+
+
+@dataclass(frozen=True)
+class RecognitionResult:
+    """The recognizer's output over a whole observation (the batch API)."""
+
+    labels: tuple[str, ...]
+    t: Array
+    """Time stamps of the samples, shape (n,)."""
+    signals: Array
+    """Recognition signals after each sample, shape (n, n_hypotheses)."""
+    errors: Array
+    """Cumulative errors after each sample, shape (n, n_hypotheses)."""
+    decision: Decision | None
+    onset_time: float | None
+    rollouts: Array
+    """Simulated positions from the onset, shape (n_steps, n_hypotheses, d)."""
+    rollout_dt: float
+
+
+def recognize(
+    model_set: ModelSet,
+    t: Array,
+    x: Array,
+    objects: Mapping[str, Array],
+    config: RecognitionConfig | None = None,
+    stop_at_decision: bool = False,
+) -> RecognitionResult:
+    """Recognize a whole observation by feeding it sample by sample (causal).
+
+    Args:
+        t: time stamps, shape (n,).
+        x: observed positions, shape (n, d), NaN rows where not seen.
+        objects: object name → position, shape (d,).
+        stop_at_decision: stop feeding once decided (faster for evaluation).
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if t.ndim != 1 or x.ndim != 2 or len(t) != len(x):
+        raise ValueError(f"t has shape {t.shape} and x {x.shape}; expected (n,) and (n, d)")
+    rec = OnlineRecognizer(model_set, objects, config)
+    signals, errors = [], []
+    for ti, xi in zip(t, x, strict=True):
+        out = rec.feed(ti, xi)
+        signals.append(out.signals)
+        errors.append(out.errors)
+        if stop_at_decision and out.decision is not None:
+            break
+    rollouts = rec.simulate_until(float(t[len(signals) - 1])) if signals else rec.rollouts
+    return RecognitionResult(
+        labels=tuple(rec.labels),
+        t=t[: len(signals)],
+        signals=np.asarray(signals),
+        errors=np.asarray(errors),
+        decision=rec.decision,
+        onset_time=rec.onset_time,
+        rollouts=rollouts,
+        rollout_dt=model_set.primitive.dt,
+    )
+
+
+def hypothesis_labels(actions: Sequence[str], objects: Sequence[str]) -> list[str]:
+    """Labels in the recognizer's order, e.g. ``["L(LO)", "L(RO)", ...]``."""
+    return [f"{a}({o})" for a in actions for o in objects]
