@@ -12,6 +12,7 @@ import importlib
 #: Benchmarks and their one-line help.
 BENCHMARKS: dict[str, str] = {
     "lwpr": "LWPR accuracy and speed on the reference library's benchmark data",
+    "sim": "real-time factor of the simulated iCub (MuJoCo + Pinocchio IK + CLP control)",
 }
 
 
