@@ -131,6 +131,7 @@ def test_layout_places_the_robot_relative_to_the_objects_midpoint():
 
 def test_compiled_scene_is_cached_on_disk(tmp_path, monkeypatch, scene, layout):
     monkeypatch.setenv("CLP_CACHE_DIR", str(tmp_path))
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the corrupt file's warning to ./MUJOCO_LOG.TXT
     scene_module.scene_model.cache_clear()
     try:
         # A cache entry written earlier (here: the session's compiled scene) is loaded.
