@@ -7,7 +7,13 @@ import pytest
 
 from server.robot.controller import ARM_FOR_OBJECT, CounterReach, SpringModels
 from server.robot.robot import Robot
-from server.robot.scene import OBJECT_NAMES, ROBOT_JOINTS, SceneLayout, arm_joints
+from server.robot.scene import (
+    OBJECT_NAMES,
+    ROBOT_JOINTS,
+    SceneLayout,
+    arm_joints,
+    compile_scene,
+)
 
 from .test_controller import OFFSETS, FakeModels
 
@@ -180,7 +186,7 @@ def test_kinematic_state_for_a_viewer(robot, layout):
 def test_objects_anywhere_work(robot):
     """A data set whose objects are elsewhere: the robot follows their midpoint."""
     layout = SceneLayout.from_objects(np.array([0.6, 0.1, 0.9]), np.array([0.6, 0.42, 0.92]))
-    moved = Robot(models=FakeModels(), layout=layout)
+    moved = Robot(models=FakeModels(), layout=layout, model=compile_scene(layout))
     assert moved.decide("B", "RO")
     moved.run(2.5)
     assert np.linalg.norm(moved.hand_position("left") - moved.goal) < GOAL_TOLERANCE
