@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 #: Modules under ``server.commands`` that contribute subcommands, in help order.
-COMMAND_MODULES: tuple[str, ...] = ("data", "bench", "robot")
+COMMAND_MODULES: tuple[str, ...] = ("core", "data", "bench", "robot", "serve", "client")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,118 @@
+"""The FastAPI application: ``create_app(settings)``.
+
+The lifespan loads the model set once, opens the session manager (and its
+reaper of idle sessions) and starts the viser scene; on shutdown it closes
+every session and stops viser. Routes live in ``server.routers``, one module
+per resource; the OpenAPI docs are at ``/docs``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from clp.learning import ModelSet
+from server.catalogue import Catalogue
+from server.routers import models, pages, recognition, recordings, sessions
+from server.routers.deps import AppState
+from server.sessions import SessionManager
+from server.settings import Settings
+
+logger = logging.getLogger(__name__)
+
+DESCRIPTION = """
+The game of *Recognition (along with Generation) of Actions from Demonstration*
+(Closed Loop Primitives, §VII): an actor reaches one of two objects from its
+left, right, top or bottom; iCub recognizes the action online by mentally
+simulating every action–object pair with the learned CLPs (eq. 11–12), blinks
+when rs_top1 / rs_top2 exceeds Υ, and answers with the counter action.
+
+Play it in the browser at [/](/) or headlessly with `clp client play`.
+"""
+
+
+def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
+    """Build the app.
+
+    Args:
+        settings: server settings (default ``Settings()``).
+        model_set: an already loaded model set; by default the lifespan loads
+            ``settings.models_dir``.
+    """
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        ms = model_set
+        if ms is None:
+            from clp.model_io import load_model_set, model_set_exists
+
+            if not model_set_exists(settings.models_dir):
+                raise RuntimeError(
+                    f"no trained model set in {settings.models_dir}; run `clp serve` "
+                    "(it trains one) or `clp train`"
+                )
+            ms = load_model_set(settings.models_dir)
+        logger.info("model set %r: actions %s", ms.dataset_name, ", ".join(ms.actions))
+        manager = SessionManager(settings, ms)
+        catalogue = Catalogue(settings.recordings_dir)
+        state = AppState(settings, ms, manager, catalogue)
+        if settings.scene:
+            from server.scene import SceneServer
+
+            state.scene = SceneServer(settings, manager, catalogue)
+            state.scene.start()
+        manager.start_reaper()
+        app.state.clp = state
+        try:
+            yield
+        finally:
+            manager.close_all()
+            if state.scene is not None:
+                state.scene.stop()
+            app.state.clp = None
+
+    app = FastAPI(
+        title="CLP game server",
+        description=DESCRIPTION,
+        version="0.1.0",
+        lifespan=lifespan,
+    )
+    app.state.clp = None
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # FastAPI echoes the whole input back; a trajectory makes that unreadable.
+        errors = [
+            {"loc": list(e.get("loc", ())), "msg": e.get("msg", ""), "type": e.get("type", "")}
+            for e in exc.errors()
+        ]
+        return JSONResponse({"detail": errors}, status_code=422)
+
+    for module in (pages, models, recognition, recordings, sessions):
+        app.include_router(module.router)
+
+    @app.get("/api/health", tags=["health"], summary="Liveness and capacity")
+    def health() -> dict[str, object]:
+        state: AppState | None = app.state.clp
+        if state is None:
+            return {"status": "starting"}
+        return {
+            "status": "ok",
+            "dataset": state.model_set.dataset_name,
+            "sessions": len(state.sessions),
+            "max_sessions": settings.max_sessions,
+            "scene": state.scene is not None,
+            "viser_port": None if state.scene is None else state.scene.port,
+            "recordings": len(state.catalogue),
+        }
+
+    if settings.web_assets_dir.is_dir():
+        app.mount("/static", StaticFiles(directory=settings.web_assets_dir), name="static")
+    return app

@@ -1,0 +1,219 @@
+"""``clp bench server``: REST latency under concurrent clients, and the 100-Hz loop's punctuality.
+
+Starts ``clp serve`` in a subprocess on free loopback ports (so the load
+generator does not share the server's interpreter), then
+
+1. ``POST /api/recognize`` with a 2-s trajectory (200 samples of a test
+   recording from just before its onset) from ``--clients`` concurrent
+   clients, each sending ``--requests`` requests back to back: latency
+   percentiles and errors (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
+2. one browser game: a viewer connected through the app's ``/viser`` proxy
+   (a WebSocket client that reads every scene message), replaying test
+   recordings back to back for ``--seconds``: the share of late ticks of its
+   100-Hz loop (target ≤ 1 %).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import httpx
+import numpy as np
+
+from server.live import free_port
+from server.settings import REPO
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--models", default=str(REPO / "models" / "paper-protocol"))
+    parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
+    parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
+    parser.add_argument("--requests", type=int, default=25, help="requests per client")
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the loop run")
+    parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
+    parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
+    parser.add_argument("--json", action="store_true")
+
+
+def _trajectory(dataset: str) -> dict[str, Any]:
+    from clp.recordings import read_dataset
+
+    rec = read_dataset(dataset).test()[0]
+    speed = np.linalg.norm(np.gradient(rec.wrist, rec.t, axis=0), axis=1)
+    onset = int(np.argmax(np.nan_to_num(speed) > 0.05))
+    start = max(0, onset - 20)
+    sl = slice(start, start + 200)
+    return {
+        "t": rec.t[sl].tolist(),
+        "wrist": [None if np.isnan(w).any() else w.tolist() for w in rec.wrist[sl]],
+        "objects": {o: rec.object_position(o).tolist() for o in ("LO", "RO")},
+        "threshold": 4,
+    }
+
+
+async def _load(url: str, body: bytes, clients: int, requests: int) -> tuple[list[float], int]:
+    latencies: list[float] = []
+    errors = 0
+    headers = {"content-type": "application/json"}
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=url, timeout=60, limits=limits) as client:
+        for _ in range(3):
+            await client.post("/api/recognize", content=body, headers=headers)
+
+        async def worker() -> None:
+            nonlocal errors
+            for _ in range(requests):
+                t0 = time.perf_counter()
+                try:
+                    r = await client.post("/api/recognize", content=body, headers=headers)
+                    await r.aread()
+                    ok = r.status_code == 200
+                except httpx.HTTPError:
+                    ok = False
+                latencies.append(time.perf_counter() - t0)
+                errors += not ok
+
+        await asyncio.gather(*(worker() for _ in range(clients)))
+    return latencies, errors
+
+
+def _viewer(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
+    import viser
+    from websockets.sync.client import connect
+
+    ws_url = url.replace("http://", "ws://") + "viser"
+    with connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
+        while not stop.is_set():
+            try:
+                message = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            counts["messages"] += 1
+            counts["bytes"] += len(message)
+
+
+def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
+    from clp.recordings import read_dataset
+
+    http = httpx.Client(base_url=url, timeout=30)
+    stop = threading.Event()
+    counts = {"messages": 0, "bytes": 0}
+    viewer = threading.Thread(target=_viewer, args=(url, stop, counts), daemon=True)
+    viewer.start()
+    session_id = None
+    deadline = time.monotonic() + 30
+    while session_id is None and time.monotonic() < deadline:
+        viewers = [s for s in http.get("/api/sessions").json()["sessions"] if s["kind"] == "viewer"]
+        session_id = viewers[0]["id"] if viewers else None
+        time.sleep(0.2)
+    if session_id is None:
+        raise RuntimeError("the viewer's session did not appear")
+    name = read_dataset(dataset).name
+    recs = [r.name for r in read_dataset(dataset).test()]
+    before = http.get(f"/api/sessions/{session_id}").json()
+    t_end = time.monotonic() + seconds
+    k = 0
+    while time.monotonic() < t_end:
+        http.post(f"/api/sessions/{session_id}/replay", json={"recording": f"{name}/{recs[k]}"})
+        k = (k + 1) % len(recs)
+        time.sleep(min(3.0, max(0.0, t_end - time.monotonic())))
+    after = http.get(f"/api/sessions/{session_id}").json()
+    stop.set()
+    viewer.join(5)
+    ticks = after["ticks"] - before["ticks"]
+    late = after["late_ticks"] - before["late_ticks"]
+    skipped = after["loop"]["skipped_ticks"] - before["loop"]["skipped_ticks"]
+    return {
+        "seconds": seconds,
+        "replays": k,
+        "ticks": ticks,
+        "late_ticks": late,
+        "skipped_ticks": skipped,
+        "late_percent": 100 * late / max(ticks + skipped, 1),
+        "tick_ms_p50": after["loop"]["tick_ms_p50"],
+        "tick_ms_p99": after["loop"]["tick_ms_p99"],
+        "tick_ms_max": after["loop"]["tick_ms_max"],
+        "cycles": after["score"]["right"] + after["score"]["wrong"] + after["score"]["undecided"],
+        "viewer_messages": counts["messages"],
+        "viewer_mbytes": round(counts["bytes"] / 1e6, 2),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from clp.model_io import model_set_exists
+    from server.commands.core import train_with_progress
+
+    if not model_set_exists(args.models):
+        train_with_progress(args.dataset, args.models)
+    port, viser_port = free_port(), free_port()
+    url = f"http://127.0.0.1:{port}/"
+    cmd = [
+        sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+        "--viser-port", str(viser_port), "--models", args.models, "--dataset", args.dataset,
+        "--log-level", "warning",
+    ]  # fmt: skip
+    server = subprocess.Popen(cmd, cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    out: dict[str, Any] = {"cpus": os.cpu_count()}
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                if httpx.get(url + "api/health", timeout=2).json().get("status") == "ok":
+                    break
+            except (httpx.HTTPError, ValueError):
+                pass
+            if server.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("the server did not start")
+            time.sleep(0.3)
+        if not args.skip_rest:
+            body = json.dumps(_trajectory(args.dataset)).encode()
+            lat, errors = asyncio.run(_load(url, body, args.clients, args.requests))
+            ms = np.asarray(lat) * 1e3
+            out["recognize"] = {
+                "clients": args.clients,
+                "requests": int(ms.size),
+                "samples_per_request": 200,
+                "errors": errors,
+                "p50_ms": round(float(np.percentile(ms, 50)), 1),
+                "p90_ms": round(float(np.percentile(ms, 90)), 1),
+                "p99_ms": round(float(np.percentile(ms, 99)), 1),
+                "max_ms": round(float(ms.max()), 1),
+                "throughput_rps": round(ms.size / (ms.sum() / 1e3 / args.clients), 1),
+            }
+        if not args.skip_loop:
+            out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
+    finally:
+        server.terminate()
+        try:
+            server.wait(20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    if "recognize" in out:
+        r = out["recognize"]
+        print(
+            f"POST /api/recognize (2-s trajectory), {r['clients']} concurrent clients, "
+            f"{r['requests']} requests: p50 {r['p50_ms']} ms, p90 {r['p90_ms']} ms, "
+            f"p99 {r['p99_ms']} ms, max {r['max_ms']} ms, {r['errors']} errors, "
+            f"{r['throughput_rps']} req/s (targets p50 ≤ 30 ms, p99 ≤ 100 ms)"
+        )
+    if "game_loop" in out:
+        g = out["game_loop"]
+        print(
+            f"game loop, one viewer session, {g['seconds']:g} s ({g['replays']} replays, "
+            f"{g['cycles']} cycles): {g['late_ticks']} late of {g['ticks']} ticks "
+            f"({g['late_percent']:.2f} %, target ≤ 1 %), tick p50 {g['tick_ms_p50']:.2f} ms, "
+            f"p99 {g['tick_ms_p99']:.2f} ms, max {g['tick_ms_max']:.1f} ms; viewer got "
+            f"{g['viewer_messages']} messages ({g['viewer_mbytes']} MB)"
+        )
+    return 0

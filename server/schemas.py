@@ -1,0 +1,279 @@
+"""Pydantic schemas of the REST API; numpy arrays exist only on the far side of them.
+
+Requests are validated here (shapes, lengths, finite numbers, increasing time
+stamps) so that a bad body gets a 422 naming the field, and the routers hand
+plain numpy arrays to ``clp``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Array = NDArray[np.float64]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+"""A position [x, y, z] in the scene frame (m): z up, x from the robot toward the actor."""
+
+_NAME = r"^[A-Za-z][A-Za-z0-9_\-]*$"
+ObjectName = Annotated[str, Field(pattern=_NAME, max_length=32)]
+
+
+def _check_objects(objects: dict[str, list[float]]) -> dict[str, list[float]]:
+    if not objects:
+        raise ValueError("objects must name at least one object, e.g. {'LO': [x, y, z]}")
+    return objects
+
+
+class RecognizeRequest(BaseModel):
+    """An observed wrist trajectory and the object positions, for batch recognition."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "t": [0.0, 0.01, 0.02],
+                    "wrist": [[0.5, 0.1, 0.2], None, [0.49, 0.1, 0.2]],
+                    "objects": {"LO": [0.0, -0.15, 0.0], "RO": [0.0, 0.15, 0.0]},
+                    "threshold": 4,
+                }
+            ]
+        },
+    )
+
+    t: list[Finite] = Field(min_length=2, description="Time stamps (s), strictly increasing.")
+    wrist: list[Vec3 | None] = Field(
+        description="Wrist marker [x, y, z] (m) per time stamp; null where it was not seen."
+    )
+    objects: dict[ObjectName, Vec3] = Field(description="Object name → centre [x, y, z] (m).")
+    threshold: float = Field(4.0, ge=1, allow_inf_nan=False, description="Υ (the paper's 4).")
+    include_rollouts: bool = Field(True, description="Return the hypotheses' mental simulations.")
+
+    _check = field_validator("objects")(_check_objects)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RecognizeRequest:
+        if len(self.wrist) != len(self.t):
+            raise ValueError(
+                f"t has {len(self.t)} time stamps but wrist has {len(self.wrist)} samples; "
+                "they must match one to one"
+            )
+        for i in range(1, len(self.t)):
+            if not self.t[i] > self.t[i - 1]:
+                raise ValueError(
+                    f"t must be strictly increasing: t[{i}] = {self.t[i]} after "
+                    f"t[{i - 1}] = {self.t[i - 1]}"
+                )
+        if all(w is None for w in self.wrist):
+            raise ValueError("wrist is never seen (every sample is null)")
+        return self
+
+    def arrays(self) -> tuple[Array, Array, dict[str, Array]]:
+        """(t (n,), wrist (n, 3) with NaN rows where not seen, objects name → (3,))."""
+        t = np.asarray(self.t, dtype=float)
+        wrist = np.full((len(self.wrist), 3), np.nan)
+        for i, w in enumerate(self.wrist):
+            if w is not None:
+                wrist[i] = w
+        objects = {k: np.asarray(v, dtype=float) for k, v in self.objects.items()}
+        return t, wrist, objects
+
+
+class DecisionOut(BaseModel):
+    """The recognizer's decision: rs_top1 / rs_top2 exceeded Υ."""
+
+    action: str
+    object: str
+    label: str = Field(description="The paper's notation, e.g. R(LO).")
+    t: float = Field(description="Time stamp (s) of the sample that triggered it.")
+    fraction: float | None = Field(
+        description="(t − onset) / (end − onset) of the movement (speed rule), or null."
+    )
+
+
+class RolloutsOut(BaseModel):
+    """The hypotheses' mental simulations (eq. 5 from the first observed state)."""
+
+    t0: float = Field(description="Onset time (s): the simulations start here.")
+    dt: float = Field(description="Step (s) between simulated positions.")
+    positions: list[list[Vec3]] = Field(description="Shape (n_steps, n_hypotheses, 3).")
+
+
+class RecognizeResponse(BaseModel):
+    """Everything the recognizer computed over the trajectory."""
+
+    labels: list[str] = Field(description="Hypotheses, actions outer and objects inner.")
+    decision: DecisionOut | None
+    onset_time: float | None = Field(description="When the mental simulation started (s).")
+    movement: tuple[float, float] | None = Field(
+        description="Onset and end (s) of the movement by the speed rule, if it moves."
+    )
+    t: list[float] = Field(description="Time stamps of the rows of signals.")
+    signals: list[list[float]] = Field(description="rs after each sample, shape (n, 8).")
+    rollouts: RolloutsOut | None
+
+
+class ActionOut(BaseModel):
+    """One learned CLP."""
+
+    name: str
+    goal_offset: list[float] = Field(description="Mean end point relative to the object (m).")
+    n_demonstrations: int
+    mean_duration: float
+    epochs: int
+    validation_nmse: float
+
+
+class ModelsOut(BaseModel):
+    """The loaded model set."""
+
+    dataset: str
+    actions: list[str]
+    objects: list[str]
+    labels: list[str]
+    dims: int
+    dt: float
+    onset_speed: float = Field(description="Speed (m/s) that marks the start of a movement.")
+    length_scale: float
+    per_action: list[ActionOut]
+    default_objects: dict[str, list[float]] = Field(
+        description="Object positions of the game's scene (m)."
+    )
+
+
+class StartState(BaseModel):
+    """Initial hand state of a generated trajectory."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    x: Vec3 = Field(description="Start position (m).")
+    v: Vec3 = Field(default_factory=lambda: [0.0, 0.0, 0.0], description="Start velocity (m/s).")
+
+
+class GenerateRequest(BaseModel):
+    """Generate a trajectory with a learned CLP (eq. 5), open loop."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [{"action": "R", "object": "LO", "start": {"x": [0.4, 0.0, 0.1]}}]
+        },
+    )
+
+    action: str = Field(description="A learned action, e.g. R.")
+    object: ObjectName | Vec3 = Field(description="An object name of the scene or [x, y, z].")
+    start: StartState
+    duration: float = Field(3.0, gt=0, le=30, allow_inf_nan=False, description="Seconds.")
+
+
+class GenerateResponse(BaseModel):
+    """A generated trajectory."""
+
+    action: str
+    goal: list[float]
+    dt: float
+    t: list[float]
+    x: list[list[float]]
+    v: list[list[float]]
+    wf: list[float] = Field(description="The weighting factor w_f (eq. 7) over time.")
+
+
+class SessionCreate(BaseModel):
+    """A game driven over the WebSocket (the headless client's)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    objects: dict[ObjectName, Vec3] | None = Field(
+        None, description="Object positions; default: the scene's."
+    )
+    threshold: float | None = Field(None, ge=1, allow_inf_nan=False, description="Υ.")
+    events_every: int = Field(
+        1, ge=1, le=1000, description="Send the signals and robot state every n samples."
+    )
+
+    @field_validator("objects")
+    @classmethod
+    def _objects(cls, v: dict[str, list[float]] | None) -> dict[str, list[float]] | None:
+        if v is None:
+            return v
+        if set(v) != {"LO", "RO"}:
+            raise ValueError(f"the game's objects are LO and RO, got {sorted(v)}")
+        if not v["LO"][1] < v["RO"][1]:
+            raise ValueError("LO must be on the actor's left of RO (smaller y)")
+        return v
+
+
+class ReplayRequest(BaseModel):
+    """Replay a recording in a browser's (clocked) session, in real time."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"recording": "paper-protocol/test/R_LO_03"}]},
+    )
+
+    recording: str = Field(description="<dataset>/<name>, as listed by GET /api/recordings.")
+    speed: float = Field(1.0, ge=0.25, le=4, description="Speed multiplier (§VI).")
+    occlusion: Literal["none", "begin", "middle", "end"] = "none"
+    occluded_fraction: float = Field(0.0, ge=0, lt=1, description="Hidden fraction (§V).")
+
+
+class ScoreOut(BaseModel):
+    """Recognitions right and wrong in a session."""
+
+    right: int
+    wrong: int
+    undecided: int
+    mean_decision_percent: float | None = Field(
+        description="Mean decision time as % of the movement, over decided cycles."
+    )
+
+
+class SessionOut(BaseModel):
+    """A game session."""
+
+    id: str
+    kind: Literal["viewer", "api"]
+    created: float = Field(description="Unix time.")
+    idle_s: float
+    phase: str
+    robot_phase: str
+    actor: str
+    threshold: float
+    objects: dict[str, list[float]]
+    score: ScoreOut
+    ticks: int
+    late_ticks: int = Field(description="Ticks that overran their 10-ms slot (or were skipped).")
+    loop: dict[str, float] = Field(description="Loop timing: late fraction, tick percentiles.")
+    last_decision: DecisionOut | None
+    last_cycle: dict[str, Any] | None = Field(description="How the last reach went.")
+
+
+class SessionList(BaseModel):
+    """Sessions and the capacity."""
+
+    max_sessions: int
+    sessions: list[SessionOut]
+
+
+class RecordingOut(BaseModel):
+    """A recording the game can replay."""
+
+    dataset: str
+    name: str
+    split: str
+    action: str
+    object: str
+    label: str
+
+
+def finite_or_none(value: float | None) -> float | None:
+    """None for None and NaN (JSON has no NaN)."""
+    if value is None or not math.isfinite(value):
+        return None
+    return float(value)

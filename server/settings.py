@@ -1,0 +1,119 @@
+"""Every setting of the game server, in one place.
+
+``Settings()`` gives the defaults; ``Settings.from_env()`` reads overrides
+from ``CLP_*`` environment variables (``CLP_PORT=9000``, ``CLP_MODELS=...``);
+the ``clp serve`` options override both.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: The repository root (the folder holding ``server/``).
+REPO = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Configuration of one server process."""
+
+    host: str = "127.0.0.1"
+    """Interface the HTTP server binds (loopback by default)."""
+    port: int = 8000
+    """HTTP port of the FastAPI app."""
+    models_dir: Path = field(default_factory=lambda: REPO / "models" / "paper-protocol")
+    """Trained model set to load at start-up (gitignored; ``clp serve`` trains it)."""
+    dataset_dir: Path = field(default_factory=lambda: REPO / "recordings" / "paper-protocol")
+    """Data set the defaults are trained from and whose recordings the game replays."""
+    recordings_dir: Path = field(default_factory=lambda: REPO / "recordings")
+    """Folder searched (recursively, through each data set's manifest) for replays."""
+    web_assets_dir: Path = field(default_factory=lambda: REPO / "web_assets")
+    """Landing page and static files."""
+    objects: Mapping[str, tuple[float, float, float]] = field(
+        default_factory=lambda: {"LO": (0.0, -0.15, 0.0), "RO": (0.0, 0.15, 0.0)}
+    )
+    """Object centres of the game's table (scene frame, m): the data sets' layout."""
+    threshold: float = 4.0
+    """Default Υ of the game and of ``POST /api/recognize``."""
+    max_sessions: int = 4
+    """Games that may run at once (each has its own simulation and 100-Hz thread)."""
+    idle_timeout_s: float = 600.0
+    """A session without any activity for this long is closed."""
+    tick_hz: float = 100.0
+    """Rate of the game loop (the paper's 10-ms period, §VII)."""
+    scene: bool = True
+    """Start the viser 3-D scene (off in REST-only tests)."""
+    viser_host: str = "127.0.0.1"
+    """Interface viser binds; the app proxies it at ``/viser``."""
+    viser_port: int = 8081
+    """Port asked of viser; it moves to the next free one if taken (0 = any)."""
+    scene_hz: float = 30.0
+    """Rate at which a session pushes its state to its viser client."""
+    max_request_samples: int = 20_000
+    """Longest trajectory accepted by ``POST /api/recognize`` (200 s at 100 Hz)."""
+
+    def __post_init__(self) -> None:
+        for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir"):
+            object.__setattr__(self, name, Path(getattr(self, name)))
+        if set(self.objects) != {"LO", "RO"}:
+            raise ValueError(f"objects must be LO and RO, got {sorted(self.objects)}")
+        if not 0 <= self.port < 65536:
+            raise ValueError(f"port must be in [0, 65535], got {self.port}")
+        if not 0 <= self.viser_port < 65536:
+            raise ValueError(f"viser_port must be in [0, 65535], got {self.viser_port}")
+        if not self.threshold >= 1:
+            raise ValueError(f"threshold must be >= 1, got {self.threshold}")
+        if self.max_sessions < 1:
+            raise ValueError(f"max_sessions must be >= 1, got {self.max_sessions}")
+        if not self.idle_timeout_s > 0:
+            raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s}")
+        if not self.tick_hz > 0:
+            raise ValueError(f"tick_hz must be > 0, got {self.tick_hz}")
+        if not 0 < self.scene_hz <= self.tick_hz:
+            raise ValueError(f"scene_hz must be in (0, tick_hz], got {self.scene_hz}")
+        if self.max_request_samples < 2:
+            raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
+
+    @property
+    def tick_s(self) -> float:
+        """Period of the game loop (s)."""
+        return 1.0 / self.tick_hz
+
+    @property
+    def url(self) -> str:
+        """Where the landing page is served."""
+        return f"http://{self.host}:{self.port}/"
+
+    def replace(self, **changes: object) -> Settings:
+        """A copy with some fields changed (``None`` values are ignored)."""
+        return dataclasses.replace(self, **{k: v for k, v in changes.items() if v is not None})
+
+    @classmethod
+    def from_env(cls, environ: dict[str, str] | None = None) -> Settings:
+        """Defaults overridden by ``CLP_<FIELD>`` variables (``CLP_MODELS`` for models_dir)."""
+        env = os.environ if environ is None else environ
+        aliases = {"models_dir": "CLP_MODELS", "dataset_dir": "CLP_DATASET"}
+        changes: dict[str, object] = {}
+        defaults = cls()
+        for f in dataclasses.fields(cls):
+            key = aliases.get(f.name, f"CLP_{f.name.upper()}")
+            if key not in env:
+                continue
+            raw = env[key]
+            kind = type(getattr(defaults, f.name))
+            if kind is dict:
+                raise ValueError(f"{key} cannot be set from the environment")
+            if kind is bool:
+                changes[f.name] = raw.strip().lower() in ("1", "true", "yes", "on")
+            elif issubclass(kind, Path):
+                changes[f.name] = Path(raw)
+            else:
+                try:
+                    changes[f.name] = kind(raw)
+                except ValueError:
+                    raise ValueError(f"{key}={raw!r} is not a valid {kind.__name__}") from None
+        return cls(**changes)  # type: ignore[arg-type]

@@ -1,0 +1,149 @@
+"""A minimal headless-Chromium driver over the DevTools protocol (no browser download).
+
+Starts ``/usr/bin/chromium --headless --remote-debugging-port=0`` with a fresh
+profile, opens one page target and talks to it over its WebSocket with the
+``websockets`` package: navigate, evaluate JavaScript, take screenshots.
+"""
+
+from __future__ import annotations
+
+import base64
+import itertools
+import json
+import shutil
+import subprocess
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+from websockets.sync.client import connect
+
+CHROMIUM = "/usr/bin/chromium"
+
+
+class Browser:
+    """One headless Chromium with one page."""
+
+    def __init__(self, width: int = 1400, height: int = 1000) -> None:
+        self.profile = tempfile.mkdtemp(prefix="clp-chromium-")
+        self.process = subprocess.Popen(
+            [
+                CHROMIUM,
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                "--no-first-run",
+                "--mute-audio",
+                "--remote-debugging-address=127.0.0.1",
+                "--remote-debugging-port=0",
+                f"--user-data-dir={self.profile}",
+                f"--window-size={width},{height}",
+                "about:blank",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        self.port = self._devtools_port()
+        page = next(t for t in self._targets() if t["type"] == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=20)
+        self._ids = itertools.count(1)
+        self.call("Page.enable")
+        self.call("Runtime.enable")
+
+    def _devtools_port(self, timeout: float = 30.0) -> int:
+        deadline = time.monotonic() + timeout
+        port_file = Path(self.profile) / "DevToolsActivePort"
+        while time.monotonic() < deadline:
+            if port_file.is_file():
+                text = port_file.read_text().split("\n")
+                if text and text[0].strip().isdigit():
+                    return int(text[0])
+            if self.process.poll() is not None:
+                raise RuntimeError(f"chromium exited: {self.process.stderr.read()[-2000:]}")
+            time.sleep(0.1)
+        raise TimeoutError("chromium did not open its DevTools port")
+
+    def _targets(self) -> list[dict[str, Any]]:
+        for _ in range(100):
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/json/list") as r:
+                    targets = json.load(r)
+                if any(t["type"] == "page" for t in targets):
+                    return targets
+            except OSError:
+                pass
+            time.sleep(0.1)
+        raise TimeoutError("chromium has no page target")
+
+    def call(self, method: str, timeout: float = 30.0, **params: Any) -> dict[str, Any]:
+        """Send a DevTools command and wait for its result (events are skipped)."""
+        msg_id = next(self._ids)
+        self.ws.send(json.dumps({"id": msg_id, "method": method, "params": params}))
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"{method} timed out")
+            reply = json.loads(self.ws.recv(timeout=remaining))
+            if reply.get("id") == msg_id:
+                if "error" in reply:
+                    raise RuntimeError(f"{method}: {reply['error']}")
+                return reply.get("result", {})
+
+    def goto(self, url: str) -> None:
+        """Navigate (does not wait for the page to settle: viser pages never go idle)."""
+        self.call("Page.navigate", url=url)
+
+    def evaluate(self, expression: str) -> Any:
+        """The JSON value of a JavaScript expression in the page."""
+        result = self.call(
+            "Runtime.evaluate", expression=expression, returnByValue=True, awaitPromise=True
+        )
+        if "exceptionDetails" in result:
+            raise RuntimeError(f"{expression[:80]}…: {result['exceptionDetails']}")
+        return result["result"].get("value")
+
+    def wait_for(self, expression: str, timeout: float = 60.0, poll: float = 0.25) -> Any:
+        """Poll until the expression is truthy; returns its value."""
+        deadline = time.monotonic() + timeout
+        last: Any = None
+        while time.monotonic() < deadline:
+            try:
+                last = self.evaluate(expression)
+            except RuntimeError:
+                last = None
+            if last:
+                return last
+            time.sleep(poll)
+        raise TimeoutError(f"timed out waiting for {expression!r} (last value {last!r})")
+
+    def screenshot(self, path: Path) -> Path:
+        """Save a PNG of the viewport."""
+        data = self.call("Page.captureScreenshot", format="png", timeout=60)["data"]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(base64.b64decode(data))
+        return path
+
+    def close(self) -> None:
+        """Stop Chromium and delete its profile."""
+        try:
+            self.ws.close()
+        finally:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(10)
+            shutil.rmtree(self.profile, ignore_errors=True)
+
+
+def js_string(text: str) -> str:
+    """A JavaScript string literal."""
+    return json.dumps(text)

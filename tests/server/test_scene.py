@@ -1,0 +1,46 @@
+"""The scene adapter's geometry and colours (the browser test drives the rest)."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from server.robot.robot import Robot
+from server.scene import decimate, hypothesis_colour, scene_geometry
+
+
+def test_decimation_keeps_the_shape_with_fewer_triangles():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    v, f = decimate(np.asarray(sphere.vertices), np.asarray(sphere.faces), cell=0.01)
+    assert 0 < len(f) < len(sphere.faces) / 10
+    assert f.max() < len(v)
+    assert np.all(f[:, 0] != f[:, 1]) and np.all(f[:, 1] != f[:, 2])
+    radii = np.linalg.norm(v, axis=1)
+    assert np.all(radii <= 0.05 + 1e-9) and np.all(radii > 0.05 - 0.01)
+    same_v, same_f = decimate(np.asarray(sphere.vertices), np.asarray(sphere.faces), cell=1e-6)
+    assert len(same_f) == len(sphere.faces)
+
+
+def test_scene_geometry_covers_every_robot_link():
+    robot = Robot()
+    parts = scene_geometry(robot.model)
+    bodies = {p.body for p in parts}
+    assert set(robot.kinematic_state().link_names) <= bodies | {"torso_1"}
+    assert "world" in bodies  # table, stands, objects, the fixed legs
+    assert {"l_eyelid", "r_eyelid", "head"} <= bodies
+    faces = sum(len(p.faces) for p in parts)
+    raw = int(robot.model.mesh_facenum.sum())
+    assert 10_000 < faces < raw
+    for p in parts:
+        assert p.vertices.dtype == np.float32 and p.faces.dtype == np.uint32
+        assert p.faces.max() < len(p.vertices)
+        assert all(0 <= c <= 255 for c in p.colour)
+
+
+def test_hypothesis_colours_are_distinct():
+    labels = [f"{a}({o})" for a in "LRTB" for o in ("LO", "RO")]
+    colours = [hypothesis_colour(label) for label in labels]
+    assert len(set(colours)) == 8
+    assert all(
+        sum(c_ro) > sum(c_lo) for c_lo, c_ro in zip(colours[::2], colours[1::2], strict=True)
+    )
