@@ -68,6 +68,11 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
 
             state.scene = SceneServer(settings, manager, catalogue)
             state.scene.start()
+        if settings.recognize_workers > 0:
+            from server.workers import RecognitionWorkers
+
+            stored = settings.models_dir if model_set is None else None
+            state.workers = RecognitionWorkers(ms, stored, settings.recognize_workers)
         manager.start_reaper()
         app.state.clp = state
         try:
@@ -76,6 +81,8 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             manager.close_all()
             if state.scene is not None:
                 state.scene.stop()
+            if state.workers is not None:
+                state.workers.close()
             app.state.clp = None
 
     app = FastAPI(

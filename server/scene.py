@@ -667,9 +667,8 @@ class SceneServer:
         server = viser.ViserServer(
             host=self.settings.viser_host, port=self.settings.viser_port, verbose=False
         )
-        server.gui.configure_theme(
-            control_layout="fixed", control_width="large", show_logo=False, show_share_button=False
-        )
+        server.gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
+        server.gui.main_panel.dock_right()
         server.scene.set_up_direction("+z")
         server.scene.add_grid(
             "/floor", width=3.0, height=3.0, cell_size=0.25, position=(0, 0, -0.7)

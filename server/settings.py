@@ -55,6 +55,8 @@ class Settings:
     """Rate at which a session pushes its state to its viser client."""
     max_request_samples: int = 20_000
     """Longest trajectory accepted by ``POST /api/recognize`` (200 s at 100 Hz)."""
+    recognize_workers: int = 2
+    """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
 
     def __post_init__(self) -> None:
         for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir"):
@@ -75,6 +77,8 @@ class Settings:
             raise ValueError(f"tick_hz must be > 0, got {self.tick_hz}")
         if not 0 < self.scene_hz <= self.tick_hz:
             raise ValueError(f"scene_hz must be in (0, tick_hz], got {self.scene_hz}")
+        if self.recognize_workers < 0:
+            raise ValueError(f"recognize_workers must be >= 0, got {self.recognize_workers}")
         if self.max_request_samples < 2:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
 

@@ -12,6 +12,7 @@ from server.catalogue import Catalogue
 from server.scene import SceneServer
 from server.sessions import SessionManager
 from server.settings import Settings
+from server.workers import RecognitionWorkers
 
 
 @dataclass
@@ -23,6 +24,7 @@ class AppState:
     sessions: SessionManager
     catalogue: Catalogue
     scene: SceneServer | None = None
+    workers: RecognitionWorkers | None = None
 
 
 def get_state(request: Request) -> AppState:

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import json
-
-import numpy as np
 from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
+from starlette.concurrency import run_in_threadpool
 
-from clp.evaluation import movement_bounds
-from clp.recognition import RecognitionConfig, recognize
 from server.routers.deps import State
 from server.schemas import RecognizeRequest, RecognizeResponse
+from server.workers import recognition_response
 
 router = APIRouter(prefix="/api", tags=["recognition"])
 
@@ -22,53 +19,23 @@ router = APIRouter(prefix="/api", tags=["recognition"])
     summary="Recognize the action in an observed wrist trajectory",
     responses={422: {"description": "Malformed trajectory (lengths, shapes, non-finite values)"}},
 )
-def recognize_trajectory(body: RecognizeRequest, state: State) -> Response:
+async def recognize_trajectory(body: RecognizeRequest, state: State) -> Response:
     """Feed the trajectory to the online recognizer sample by sample (causal, as in the game).
 
     Returns the decision (if rs_top1 / rs_top2 ever exceeded Υ), the eight
     recognition signals after every sample and the hypotheses' mental
     simulations from the onset.
     """
-    model_set = state.model_set
     if len(body.t) > state.settings.max_request_samples:
         raise HTTPException(
             422, f"t has {len(body.t)} samples; at most {state.settings.max_request_samples}"
         )
+    if state.model_set.dims != 3:
+        raise HTTPException(422, f"the models are {state.model_set.dims}-D; wrist samples are 3-D")
     t, wrist, objects = body.arrays()
-    if wrist.shape[1] != model_set.dims:
-        raise HTTPException(422, f"the models are {model_set.dims}-D; wrist samples are 3-D")
-    result = recognize(model_set, t, wrist, objects, RecognitionConfig(threshold=body.threshold))
-    try:
-        movement: tuple[float, float] | None = movement_bounds(t, wrist, model_set)
-    except ValueError:
-        movement = None
-    decision = None
-    if result.decision is not None:
-        d = result.decision
-        fraction = None
-        if movement is not None:
-            fraction = (d.t - movement[0]) / max(movement[1] - movement[0], 1e-9)
-        decision = {
-            "action": d.action,
-            "object": d.object,
-            "label": d.label,
-            "t": d.t,
-            "fraction": fraction,
-        }
-    rollouts = None
-    if body.include_rollouts and result.onset_time is not None:
-        rollouts = {
-            "t0": result.onset_time,
-            "dt": result.rollout_dt,
-            "positions": np.round(result.rollouts, 5).tolist(),
-        }
-    out = {
-        "labels": list(result.labels),
-        "decision": decision,
-        "onset_time": result.onset_time,
-        "movement": None if movement is None else list(movement),
-        "t": result.t.tolist(),
-        "signals": np.round(result.signals, 6).tolist(),
-        "rollouts": rollouts,
-    }
-    return Response(json.dumps(out, separators=(",", ":")), media_type="application/json")
+    args = (t, wrist, objects, body.threshold, body.include_rollouts)
+    if state.workers is not None:
+        content = await state.workers.recognize(*args)
+    else:
+        content = await run_in_threadpool(recognition_response, state.model_set, *args)
+    return Response(content, media_type="application/json")

@@ -76,7 +76,9 @@ def make_client(model_set: ModelSet) -> Iterator[Callable[..., TestClient]]:
     clients: list[TestClient] = []
 
     def make(**overrides: object) -> TestClient:
-        s = Settings(scene=False, port=0, viser_port=0, max_sessions=3).replace(**overrides)
+        s = Settings(
+            scene=False, port=0, viser_port=0, max_sessions=3, recognize_workers=0
+        ).replace(**overrides)
         c = TestClient(create_app(s, model_set))
         c.__enter__()
         clients.append(c)

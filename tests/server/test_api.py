@@ -167,3 +167,11 @@ def test_recordings_lists_the_test_split_first(client):
     assert ("paper-protocol", "test/R_LO_03") in names
     r = next(r for r in test if r["name"] == "test/R_LO_03")
     assert r["label"] == "R(LO)"
+
+
+def test_recognize_in_worker_processes_gives_the_same_answer(make_client, recognized_right):
+    inline = make_client().post("/api/recognize", json=body_of(recognized_right)).json()
+    pooled_client = make_client(recognize_workers=1)
+    assert pooled_client.app.state.clp.workers is not None
+    pooled = pooled_client.post("/api/recognize", json=body_of(recognized_right)).json()
+    assert pooled == inline

@@ -48,7 +48,7 @@ def _choose(browser: Browser, option: str) -> None:
 
 def test_replay_is_recognized_and_icub_blinks(model_set, recognized_right):
     rec = recognized_right
-    settings = Settings(port=0, viser_port=0, max_sessions=2)
+    settings = Settings(port=0, viser_port=0, max_sessions=2, recognize_workers=0)
     with LiveServer(settings, model_set) as live:
         browser = Browser()
         try:

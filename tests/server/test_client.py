@@ -16,7 +16,9 @@ from tests.server.conftest import PAPER
 
 @pytest.fixture(scope="module")
 def live(model_set):
-    with LiveServer(Settings(scene=False, port=0, viser_port=0, max_sessions=2), model_set) as s:
+    with LiveServer(
+        Settings(scene=False, port=0, viser_port=0, max_sessions=2, recognize_workers=0), model_set
+    ) as s:
         yield s
 
 

@@ -232,3 +232,26 @@ def test_manager_capacity_and_close_all(model_set):
     manager.close_all()
     assert len(manager) == 0 and set(closed) == {a, b}
     assert not a.alive and not b.alive
+
+
+def test_a_dragged_marker_is_sampled_by_the_clocked_loop(client, model_set):
+    manager = client.app.state.clp.sessions
+    session = manager.create("viewer", threshold=1e6)  # never decides: the stop ends the cycle
+    objects = session.game.objects
+    goal = model_set.goal("B", objects["LO"])
+    start = np.array([0.45, 0.0, 0.2])
+    marker = session.drag(start)
+    time.sleep(0.3)
+    for s in np.linspace(0.0, 1.0, 60):
+        marker.move(start + (3 * s**2 - 2 * s**3) * (goal - start))
+        time.sleep(0.015)
+    deadline = time.monotonic() + 10
+    while not session.game.cycles:
+        assert time.monotonic() < deadline, "the stopped marker did not end the cycle"
+        time.sleep(0.05)
+    cycle = session.game.cycles[-1]
+    assert cycle.name == "drag" and cycle.decision is None
+    assert cycle.truth == "B(LO)" and cycle.truth_source == "nearest goal"
+    assert session.actor.kind == "drag"
+    with pytest.raises(ValueError, match="3 finite numbers"):
+        marker.move([0.0, np.nan, 0.0])
