@@ -273,6 +273,34 @@ class ModelSet:
             raise ValueError(f"unknown action {action!r}; known: {list(self.actions)}") from None
 
 
+def activation_support(model: LWPR) -> Callable[[Array], Array]:
+    """The largest activation of any trustworthy receptive field, as a function of z.
+
+    Built once from the model's state: returns a function mapping inputs of
+    shape (n, N) to the largest w_k = exp(−½ (x − c_k)ᵀ D_k (x − c_k)) over
+    every output's trustworthy receptive fields, shape (n,), in [0, 1].
+    """
+    state = model.to_state()
+    norm_in = state["config.norm_in"]
+    counts = state["model.num_rfs"]
+    centres, metrics = [], []
+    for out, n_rf in enumerate(counts):
+        ok = state["rf.trustworthy"][out, :n_rf].astype(bool)
+        centres.append(state["rf.c"][out, :n_rf][ok])
+        metrics.append(state["rf.D"][out, :n_rf][ok])
+    c = np.concatenate(centres)
+    d = np.concatenate(metrics)
+
+    def support(z: Array) -> Array:
+        if len(c) == 0:
+            return np.zeros(z.shape[0])
+        dx = z[:, None, :] / norm_in - c[None]
+        q = np.einsum("bkn,knm,bkm->bk", dx, d, dx)
+        return np.exp(-0.5 * q.min(axis=1))
+
+    return support
+
+
 def lwpr_forcing(model: LWPR, config: TrainingConfig) -> Forcing:
     """Wrap an LWPR model as a :data:`~clp.primitive.Forcing`.
 
@@ -281,10 +309,10 @@ def lwpr_forcing(model: LWPR, config: TrainingConfig) -> Forcing:
     demonstrations the primitive falls back to the spring–damper.
     """
     lo, hi = config.support_low, config.support_high
+    max_activation = activation_support(model)
 
     def forcing(z: Array) -> tuple[Array, Array]:
-        f, max_w = model.predict_batch_activation(z)
-        return f, np.clip((max_w - lo) / (hi - lo), 0.0, 1.0)
+        return model.predict_batch(z), np.clip((max_activation(z) - lo) / (hi - lo), 0.0, 1.0)
 
     return forcing
 

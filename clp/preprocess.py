@@ -40,10 +40,14 @@ class SmoothingConfig:
     """Length (s) of the causal window. With ~1 mm (correlated) marker noise a
     line over 0.15 s keeps the speed at rest below 0.05 m/s (max 0.048 on the
     paper-protocol test set), while 0.10 s does not (0.064)."""
-    causal_order: int = 1
-    """Polynomial order of the causal fit. A line: a quadratic's slope at the
-    end of its window is several times noisier; the line's lag (~half the
-    window) delays the detected onset by ~70 ms."""
+    causal_order: int = 2
+    """Polynomial order of the causal fit that gives the state (x, ẋ): a
+    quadratic has no lag on an accelerating hand, which matters for the
+    initial state of the mental simulation."""
+    onset_order: int = 1
+    """Order of the causal fit whose speed decides the onset. A line: a
+    quadratic's slope at the end of its window is several times noisier and
+    crosses 0.05 m/s at rest; the line's lag only delays the onset."""
     onset_speed: float = 0.05
     """The paper's speed threshold (m/s) for the start and end of a movement."""
     relative_onset: float = 0.05
@@ -55,8 +59,8 @@ class SmoothingConfig:
             raise ValueError(f"window_s must be > 0, got {self.window_s}")
         if not self.causal_window_s > 0:
             raise ValueError(f"causal_window_s must be > 0, got {self.causal_window_s}")
-        if self.order < 1 or self.causal_order < 1:
-            raise ValueError("order and causal_order must be >= 1")
+        if self.order < 1 or self.causal_order < 1 or self.onset_order < 1:
+            raise ValueError("order, causal_order and onset_order must be >= 1")
         if not self.onset_speed > 0:
             raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
         if not 0 < self.relative_onset < 1:
@@ -173,6 +177,7 @@ class CausalEstimator:
     def __init__(self, config: SmoothingConfig) -> None:
         self.config = config
         self._samples: deque[tuple[float, Array]] = deque()
+        self.onset_speed = 0.0
 
     def reset(self) -> None:
         """Forget every sample."""
@@ -180,6 +185,9 @@ class CausalEstimator:
 
     def add(self, t: float, x: Array) -> tuple[Array, Array] | None:
         """Add an observed sample; return (x̂, v̂) at t, or None while too few samples.
+
+        After a call that returned an estimate, :attr:`onset_speed` holds the
+        speed of the (smoother) onset fit.
 
         Args:
             t: time stamp (s), larger than the previous one.
@@ -196,8 +204,15 @@ class CausalEstimator:
             return None
         ts = np.fromiter((s[0] for s in self._samples), float, len(self._samples)) - t
         xs = np.stack([s[1] for s in self._samples])
-        vander = np.vander(ts, self.config.causal_order + 1, increasing=True)
-        coef, *_ = np.linalg.lstsq(vander, xs, rcond=None)
+        order = max(self.config.causal_order, self.config.onset_order)
+        vander = np.vander(ts, order + 1, increasing=True)
+        coef, *_ = np.linalg.lstsq(vander[:, : self.config.causal_order + 1], xs, rcond=None)
+        if self.config.onset_order == self.config.causal_order:
+            slope = coef[1]
+        else:
+            line, *_ = np.linalg.lstsq(vander[:, : self.config.onset_order + 1], xs, rcond=None)
+            slope = line[1]
+        self.onset_speed = float(np.linalg.norm(slope))
         return coef[0], coef[1]
 
 

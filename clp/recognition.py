@@ -46,13 +46,20 @@ class RecognitionConfig:
 
     threshold: float = 4.0
     """Υ: decide when rs_top1 / rs_top2 exceeds it (the paper's Υ = 4)."""
-    error_time_constant: float = 0.02
-    """τ (s) of the error normalisation; with ℓ ≈ 0.45 m, ℓ τ ≈ 0.009 m·s,
-    close to the paper's effective 0.01 m·s (metres summed at 100 Hz)."""
+    error_time_constant: float = 0.004
+    """τ (s) of the error normalisation. Smaller τ decides earlier and less
+    surely. 0.004 s puts the paper-protocol decisions before half the
+    movement (see docs/results.md for the sweep); with ℓ ≈ 0.54 m, ℓ τ ≈
+    0.002 m·s, five times sharper than the paper's effective 0.01 m·s."""
     horizon_s: float = 6.0
     """Length (s) of the mental simulation; later samples compare with its end."""
     onset_speed: float | None = None
     """Speed that starts the observation; None takes the model set's."""
+    onset_backdate: float = 0.5
+    """The onset speed comes from a line fitted over the causal window, which
+    lags the hand by about half the window; once it crosses the threshold the
+    simulation starts from the state this fraction of the window earlier
+    (samples already seen, so still causal) and their errors are added at once."""
 
     def __post_init__(self) -> None:
         if not self.threshold >= 1:
@@ -61,6 +68,8 @@ class RecognitionConfig:
             raise ValueError(f"error_time_constant must be > 0, got {self.error_time_constant}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
+        if not 0 <= self.onset_backdate <= 1:
+            raise ValueError(f"onset_backdate must be in [0, 1], got {self.onset_backdate}")
         if self.onset_speed is not None and not self.onset_speed > 0:
             raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
 
@@ -152,13 +161,13 @@ class OnlineRecognizer:
             raise ValueError("at least one object position is needed")
         self.model_set = model_set
         self.config = config or RecognitionConfig()
-        self.hypotheses = hypotheses(model_set, objects)
         self._dims = model_set.dims
         for name, pos in objects.items():
             if np.shape(pos) != (self._dims,):
                 raise ValueError(
                     f"object {name!r} has shape {np.shape(pos)}, expected ({self._dims},)"
                 )
+        self.hypotheses = hypotheses(model_set, objects)
         self._groups = [
             (action, np.array([i for i, h in enumerate(self.hypotheses) if h.action == action]))
             for action in model_set.actions
@@ -175,6 +184,7 @@ class OnlineRecognizer:
         self._t_onset: float | None = None
         self._t_prev: float | None = None
         self._intervals: deque[float] = deque(maxlen=16)
+        self._recent: deque[tuple[float, Array, Array, float]] = deque(maxlen=64)
         self._state: PrimitiveState | None = None
         self._rollout: list[Array] = []
         self.errors = np.zeros(len(self.hypotheses))
@@ -238,10 +248,20 @@ class OnlineRecognizer:
             return
         x_hat, v_hat = estimate
         if self._t_onset is None:
-            if np.linalg.norm(v_hat) <= self._onset_speed:
+            self._recent.append((t, x_hat, v_hat, weight))
+            if self._estimator.onset_speed <= self._onset_speed:
                 return
-            self._start(t, x_hat, v_hat)
+            back = self.config.onset_backdate * self.model_set.smoothing.causal_window_s
+            replay = [r for r in self._recent if r[0] >= t - back - 1e-9]
+            self._recent.clear()
+            t0, x0, v0, _ = replay[0]
+            self._start(t0, x0, v0)
+            for ti, xi, _, wi in replay[1:]:
+                self._accumulate(ti, xi, wi)
             return
+        self._accumulate(t, x_hat, weight)
+
+    def _accumulate(self, t: float, x_hat: Array, weight: float) -> None:
         k = self._index(t)
         self._advance(k)
         dist = np.linalg.norm(self._rollout[k] - x_hat, axis=1)

@@ -153,7 +153,7 @@ def dmp_trace(
     rec: Recording,
     condition: Condition = Condition(),
     *,
-    error_time_constant: float = 0.02,
+    error_time_constant: float = 0.004,
 ) -> Trace:
     """Recognize a recording with the DMPs: same errors and decision rule as CLPs."""
     ms = dmps.clp

@@ -35,7 +35,7 @@ class DTWConfig:
     """Demonstrations kept per action (a seeded random subset; bounds the cost)."""
     seed: int = 0
     """Seed of the subset."""
-    error_time_constant: float = 0.02
+    error_time_constant: float = 0.004
     """τ (s) of the error normalisation, as for CLPs."""
 
     def __post_init__(self) -> None:
@@ -108,7 +108,7 @@ def dtw_trace(dtw: DTWModelSet, rec: Recording, condition: Condition = Condition
             estimate = est.add(ti, xi)
             if estimate is not None:
                 xh, vh = estimate
-                if acc is None and np.linalg.norm(vh) > ms.onset_speed:
+                if acc is None and est.onset_speed > ms.onset_speed:
                     acc = []
                     for (a, _), g in zip(hyps, goals, strict=True):
                         local = np.linalg.norm(dtw.templates[a] - (xh - g), axis=-1)

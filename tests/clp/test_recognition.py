@@ -1,0 +1,154 @@
+"""Online recognition: signals, decisions, causality, occlusion, invariances (eq. 11–12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clp.recognition import (
+    OnlineRecognizer,
+    RecognitionConfig,
+    decide,
+    recognition_signals,
+    recognize,
+)
+from tests.helpers import assert_close
+
+
+def objects_of(rec, ms):
+    return {o: rec.object_position(o) for o in ms.objects}
+
+
+def test_signals_are_a_softmax_and_the_rule_compares_errors():
+    err = np.array([1.0, 2.0, 4.0])
+    rs = recognition_signals(err)
+    assert_close(rs, np.exp(-err) / np.exp(-err).sum())
+    assert decide(err, 2.0) == 0  # rs0/rs1 = e ≈ 2.72 > 2
+    assert decide(err, 3.0) is None
+    assert_close(recognition_signals(err + 1000.0), rs)
+
+
+def test_recognizes_most_small_test_recordings(small_dataset, small_model_set):
+    ms = small_model_set
+    right = 0
+    for rec in small_dataset.test():
+        res = recognize(ms, rec.t, rec.wrist, objects_of(rec, ms))
+        right += res.decision is not None and res.decision.label == f"{rec.action}({rec.object})"
+    assert right / len(small_dataset.test()) >= 0.6
+
+
+def test_incremental_equals_batch_and_decision_is_sticky(small_dataset, small_model_set):
+    ms = small_model_set
+    rec = small_dataset.test()[5]
+    res = recognize(ms, rec.t, rec.wrist, objects_of(rec, ms))
+    online = OnlineRecognizer(ms, objects_of(rec, ms))
+    first = None
+    for i, (t, x) in enumerate(zip(rec.t, rec.wrist, strict=True)):
+        out = online.feed(t, x)
+        assert_close(out.signals, res.signals[i])
+        if out.decision is not None and first is None:
+            first = out.decision
+        if first is not None:
+            assert out.decision is first
+
+
+def test_causal_the_future_does_not_change_the_past(small_dataset, small_model_set):
+    ms = small_model_set
+    rec = small_dataset.test()[3]
+    n = len(rec.t)
+    wrist = rec.wrist.copy()
+    wrist[n // 2 :] += 0.3
+    a = recognize(ms, rec.t, rec.wrist, objects_of(rec, ms))
+    b = recognize(ms, rec.t, wrist, objects_of(rec, ms))
+    assert_close(a.errors[: n // 2], b.errors[: n // 2])
+
+
+def test_missing_samples_leave_errors_unchanged(small_dataset, small_model_set):
+    ms = small_model_set
+    rec = small_dataset.test()[2]
+    wrist = rec.wrist.copy()
+    n = len(rec.t)
+    wrist[n // 2 : n // 2 + 20] = np.nan
+    res = recognize(ms, rec.t, wrist, objects_of(rec, ms))
+    hidden = res.errors[n // 2 : n // 2 + 20]
+    assert_close(hidden, np.broadcast_to(res.errors[n // 2 - 1], hidden.shape))
+
+
+def test_shifting_the_objects_shifts_rollouts_and_keeps_the_decision(
+    small_dataset, small_model_set
+):
+    ms = small_model_set
+    shift = np.array([0.05, -0.1, 0.07])
+    for rec in small_dataset.test()[::7]:
+        objs = objects_of(rec, ms)
+        a = recognize(ms, rec.t, rec.wrist, objs)
+        b = recognize(ms, rec.t, rec.wrist + shift, {k: v + shift for k, v in objs.items()})
+        assert_close(b.rollouts, a.rollouts + shift, atol=1e-9)
+        assert (a.decision is None) == (b.decision is None)
+        if a.decision is not None:
+            assert a.decision.label == b.decision.label
+            assert a.decision.t == b.decision.t
+
+
+def test_decisions_do_not_depend_on_the_sampling_rate(small_dataset, small_model_set):
+    ms = small_model_set
+    same = 0
+    recs = small_dataset.test()[::4]
+    for rec in recs:
+        t2 = np.arange(rec.t[0], rec.t[-1], 0.005)
+        w2 = np.stack([np.interp(t2, rec.t, rec.wrist[:, j]) for j in range(3)], axis=1)
+        a = recognize(ms, rec.t, rec.wrist, objects_of(rec, ms)).decision
+        b = recognize(ms, t2, w2, objects_of(rec, ms)).decision
+        if a is None or b is None:
+            same += a is None and b is None
+        else:
+            same += a.label == b.label and abs(a.t - b.t) < 0.06
+    assert same >= len(recs) - 1
+
+
+def test_decisions_do_not_depend_on_the_length_unit(small_dataset, small_training_config):
+    """The same data in mm: a model set trained on it decides the same."""
+    from dataclasses import replace
+
+    from clp.learning import train_model_set
+    from clp.recordings import Dataset, Recording
+
+    def scaled(rec: Recording, k: float) -> Recording:
+        return replace(rec, wrist=rec.wrist * k, objects={o: p * k for o, p in rec.objects.items()})
+
+    sub = Dataset(
+        "sub", small_dataset.rate_hz, small_dataset.objects, small_dataset.actions, 3,
+        small_dataset.recordings, small_dataset.splits,
+    )  # fmt: skip
+    mm = replace(sub, recordings=tuple(scaled(r, 1000.0) for r in sub.recordings))
+    ms_m = train_model_set(sub, small_training_config)
+    cfg_mm = replace(
+        small_training_config,
+        smoothing=replace(small_training_config.smoothing, onset_speed=50.0),
+    )
+    ms_mm = train_model_set(mm, cfg_mm)
+    assert ms_mm.length_scale == pytest.approx(1000 * ms_m.length_scale)
+    agree = 0
+    tests = sub.test()[::3]
+    for rec in tests:
+        a = recognize(ms_m, rec.t, rec.wrist, objects_of(rec, ms_m)).decision
+        r2 = scaled(rec, 1000.0)
+        b = recognize(ms_mm, r2.t, r2.wrist, objects_of(r2, ms_mm)).decision
+        agree += (a is None and b is None) or (
+            a is not None and b is not None and a.label == b.label and abs(a.t - b.t) < 0.03
+        )
+    assert agree >= len(tests) - 1
+
+
+def test_bad_input_is_refused(small_model_set):
+    ms = small_model_set
+    with pytest.raises(ValueError, match="object 'LO' has shape"):
+        OnlineRecognizer(ms, {"LO": np.zeros(2), "RO": np.zeros(3)})
+    rec = OnlineRecognizer(ms, {"LO": np.zeros(3), "RO": np.ones(3)})
+    rec.feed(0.0, np.zeros(3))
+    with pytest.raises(ValueError, match="time stamps must increase"):
+        rec.feed(0.0, np.zeros(3))
+    with pytest.raises(ValueError, match="x has shape"):
+        rec.feed(0.01, np.zeros(2))
+    with pytest.raises(ValueError, match="threshold must be >= 1"):
+        RecognitionConfig(threshold=0.5)
