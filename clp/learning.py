@@ -243,6 +243,11 @@ class ModelSet:
     """Speed (m/s) that marks the start and end of a movement for this data."""
     training: TrainingConfig
     dataset_name: str = ""
+    online_onset_speed: float = 0.0
+    """Speed of the causal onset fit that starts online observation: the
+    offline onset speed, raised above the largest causal speed seen at rest in
+    the training recordings (×1.25) so marker noise cannot start it (§V,
+    suggestion 1). 0 means ``onset_speed``."""
 
     @property
     def config(self) -> PrimitiveConfig:
@@ -343,6 +348,24 @@ def _train_action(
     )
 
 
+def rest_speed(recordings: Sequence[Recording], smoothing: SmoothingConfig) -> float:
+    """Largest causal onset-fit speed before the movement starts, over recordings."""
+    from clp.preprocess import CausalEstimator
+
+    peak = 0.0
+    for rec in recordings:
+        est = CausalEstimator(smoothing)
+        x, v, _ = smooth_derivatives(rec.t, rec.wrist, smoothing)
+        onset, _ = movement_segment(np.linalg.norm(v, axis=1), smoothing.onset_speed)
+        onset_t = rec.t[onset]
+        for ti, xi in zip(rec.t, rec.wrist, strict=True):
+            if ti >= onset_t - 0.1:
+                break
+            if not np.isnan(xi).any() and est.add(ti, xi) is not None:
+                peak = max(peak, est.onset_speed)
+    return peak
+
+
 def _train_action_portable(*job) -> tuple[dict, dict]:
     """:func:`_train_action` in a worker process; returns plain arrays and fields."""
     model = _train_action(*job, None)
@@ -400,6 +423,7 @@ def train_model_set(
     else:
         models = {job[0]: _train_action(*job, progress) for job in jobs}
     return ModelSet(
+        online_onset_speed=max(threshold, 1.25 * rest_speed(recordings, config.smoothing)),
         actions=tuple(dataset.actions),
         objects=tuple(dataset.objects),
         dims=demos[0].x.shape[1],

@@ -268,7 +268,8 @@ class LWPR:
     """An LWPR model: ``update`` one sample at a time, ``predict`` one or a batch of queries.
 
     Shapes: x (n_in,), y (n_out,), X (n, n_in), Y (n, n_out); values in user units (the
-    normalisation by norm_in / norm_out is internal). Not thread-safe: one model, one thread.
+    normalisation by norm_in / norm_out is internal). Calls hold the GIL; copies and pickles
+    carry the full state.
     """
 
     def __init__(self, config: LWPRConfig) -> None:
@@ -510,6 +511,20 @@ class LWPR:
     def copy(self) -> LWPR:
         """An independent deep copy."""
         return LWPR.from_state(self.to_state())
+
+    # The kernels address the arrays through self._handle (raw addresses): copies and pickles
+    # must go through the state, never duplicate the handle.
+    def __copy__(self) -> LWPR:
+        return self.copy()
+
+    def __deepcopy__(self, memo: dict) -> LWPR:
+        return self.copy()
+
+    def __getstate__(self) -> dict[str, NDArray]:
+        return self.to_state()
+
+    def __setstate__(self, state: dict[str, NDArray]) -> None:
+        self.__dict__.update(LWPR.from_state(state).__dict__)
 
 
 def _as_float(a: ArrayLike, name: str) -> NDArray[np.float64]:

@@ -93,6 +93,7 @@ def save_model_set(model_set: ModelSet, folder: str | os.PathLike) -> Path:
             "actions": list(model_set.actions),
             "objects": list(model_set.objects),
             "onset_speed": model_set.onset_speed,
+            "online_onset_speed": model_set.online_onset_speed,
             "primitive": dataclasses.asdict(model_set.primitive),
             "smoothing": dataclasses.asdict(model_set.smoothing),
             "training": dataclasses.asdict(model_set.training),
@@ -186,4 +187,5 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         onset_speed=onset_speed,
         training=training,
         dataset_name=str(manifest.get("dataset", "")),
+        online_onset_speed=float(manifest.get("online_onset_speed", 0.0)),
     )

@@ -173,7 +173,9 @@ class OnlineRecognizer:
             for action in model_set.actions
         ]
         self._forcings = {a: model_set.forcing(a) for a in model_set.actions}
-        self._onset_speed = self.config.onset_speed or model_set.onset_speed
+        self._onset_speed = (
+            self.config.onset_speed or model_set.online_onset_speed or model_set.onset_speed
+        )
         self._scale = model_set.length_scale * self.config.error_time_constant
         self._n_horizon = int(np.ceil(self.config.horizon_s / model_set.primitive.dt))
         self.reset()

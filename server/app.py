@@ -9,6 +9,7 @@ per resource; the OpenAPI docs are at ``/docs``.
 from __future__ import annotations
 
 import logging
+import sys
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -37,6 +38,20 @@ Play it in the browser at [/](/) or headlessly with `clp client play`.
 """
 
 
+def warm_up(model_set: ModelSet) -> None:
+    """Run every learned forcing term once, so that compiling or loading its kernels
+    happens now and not in the first tick of a game."""
+    import numpy as np
+
+    from clp.recognition import recognize
+
+    t = np.arange(60) * model_set.primitive.dt
+    x = np.zeros((60, model_set.dims))
+    x[:, 0] = 0.4 - 0.3 * np.clip(t - 0.1, 0, None)
+    objects = {name: np.zeros(model_set.dims) for name in model_set.objects}
+    recognize(model_set, t, x, objects)
+
+
 def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
     """Build the app.
 
@@ -60,6 +75,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
                 )
             ms = load_model_set(settings.models_dir)
         logger.info("model set %r: actions %s", ms.dataset_name, ", ".join(ms.actions))
+        warm_up(ms)
         manager = SessionManager(settings, ms)
         catalogue = Catalogue(settings.recordings_dir)
         state = AppState(settings, ms, manager, catalogue)
@@ -75,9 +91,14 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             state.workers = RecognitionWorkers(ms, stored, settings.recognize_workers)
         manager.start_reaper()
         app.state.clp = state
+        # The 100-Hz loops wake every 10 ms; a short GIL switch interval (5 ms by
+        # default) lets a waking loop take the interpreter from the scene pusher.
+        switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_interval, 0.001))
         try:
             yield
         finally:
+            sys.setswitchinterval(switch_interval)
             manager.close_all()
             if state.scene is not None:
                 state.scene.stop()

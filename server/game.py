@@ -58,7 +58,7 @@ class GameConfig:
     """A dragged hand still for this long after a decision sends the robot back."""
     lookahead_s: float = 1.0
     """How far ahead of the observation the mental simulation is drawn."""
-    lookahead_steps_per_tick: int = 3
+    lookahead_steps_per_tick: int = 1
     """Extra simulation steps per tick while catching up with the lookahead."""
 
     def __post_init__(self) -> None:

@@ -212,6 +212,8 @@ class ClientView:
         self._last_html: dict[str, str] = {}
         self._last_pose: dict[str, tuple[Array, Array]] = {}
         self._decision_shown_at: float | None = None
+        self._last_path: tuple[Any, ...] = ()
+        self._last_curves: tuple[Any, ...] = ()
         self._message = "Choose an actor and press Play (or drag the marker)."
         self._closed = False
         game = session.game
@@ -493,7 +495,11 @@ class ClientView:
         self.marker.visible = snap.wrist is not None
         if snap.wrist is not None:
             self.marker.position = snap.wrist
-        path = snap.observed[::2]
+        path = snap.observed[:: max(1, len(snap.observed) // 80)]
+        key = (len(snap.observed), snap.t if len(path) < 2 else float(path[-1, 0]))
+        if key == self._last_path:
+            return
+        self._last_path = key
         if len(path) >= 2:
             self.path.points = np.stack([path[:-1], path[1:]], axis=1).astype(np.float32)
             self.path.visible = True
@@ -502,11 +508,17 @@ class ClientView:
 
     def _render_hypotheses(self, snap: GameSnapshot) -> None:
         rollouts = snap.rollouts
+        key = (len(rollouts), tuple(np.round(snap.signals, 3)), rollouts[:1].tobytes())
+        if len(rollouts) < 2:
+            key = (0, (), 0)
+        if key == self._last_curves:
+            return
+        self._last_curves = key
         if len(rollouts) < 2:
             for curve in self.curves:
                 curve.visible = False
             return
-        pts = rollouts[::3]
+        pts = rollouts[:: max(1, len(rollouts) // 60)]
         if len(pts) < 2:
             pts = rollouts
         top = float(snap.signals.max()) or 1.0

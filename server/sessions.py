@@ -257,11 +257,16 @@ class Session:
     # ---- actors (viewer sessions) ------------------------------------------------
 
     def play(self, recording: Recording, condition: Condition = Condition()) -> None:
-        """Replay a recording, from the next tick."""
+        """Replay a recording, from the next tick.
+
+        The replay is prepared (speed rule, occlusion) on the caller's thread, so
+        that the tick that starts it stays short.
+        """
         self.touch()
+        actor = ReplayActor(recording, self.game.model_set, condition)
 
         def start() -> None:
-            actor = ReplayActor(recording, self.game.model_set, condition, start=self._clock)
+            actor.start = self._clock
             self.actor = actor
             self._emit(self.game.start_cycle(actor.name, actor.label, actor.bounds))
             self._emit([{"type": "actor", "actor": "replay", "name": actor.name}])

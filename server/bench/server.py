@@ -85,12 +85,34 @@ async def _load(url: str, body: bytes, clients: int, requests: int) -> tuple[lis
     return latencies, errors
 
 
+def _camera_message() -> bytes:
+    """What a browser sends first: viser counts a client as connected from its camera."""
+    import msgspec.msgpack
+
+    return msgspec.msgpack.encode(
+        {
+            "type": "ViewerCameraMessage",
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.95, 0.62, 0.42],
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 100.0,
+            "image_height": 720,
+            "image_width": 1280,
+            "look_at": [-0.12, 0.0, -0.02],
+            "up_direction": [0.0, 0.0, 1.0],
+        }
+    )
+
+
 def _viewer(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
+    """A headless viewer through the app's /viser proxy that reads every scene message."""
     import viser
     from websockets.sync.client import connect
 
     ws_url = url.replace("http://", "ws://") + "viser"
     with connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
+        ws.send(_camera_message())
         while not stop.is_set():
             try:
                 message = ws.recv(timeout=0.5)
@@ -116,6 +138,10 @@ def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
         time.sleep(0.2)
     if session_id is None:
         raise RuntimeError("the viewer's session did not appear")
+    # Let the viewer receive the scene (meshes) before measuring.
+    while counts["bytes"] < 1_000_000 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
     name = read_dataset(dataset).name
     recs = [r.name for r in read_dataset(dataset).test()]
     before = http.get(f"/api/sessions/{session_id}").json()

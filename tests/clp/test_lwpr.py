@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -238,6 +240,17 @@ def test_copy_is_independent(trained):
     before = model.to_state()
     duplicate = model.copy()
     duplicate.update_many(X, -Y)
+    assert_same_state(model.to_state(), before)
+
+
+def test_copy_module_and_pickle_give_working_independent_models(trained):
+    model, X, Y = trained
+    expected = model.predict_batch(X)
+    before = model.to_state()
+    for clone in (copy.copy(model), copy.deepcopy(model), pickle.loads(pickle.dumps(model))):
+        np.testing.assert_array_equal(clone.predict_batch(X), expected)
+        clone.update_many(X, -Y)
+        assert not np.array_equal(clone.predict_batch(X), expected)
     assert_same_state(model.to_state(), before)
 
 
