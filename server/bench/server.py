@@ -5,8 +5,9 @@ generator does not share the server's interpreter), then
 
 1. ``POST /api/recognize`` with a 2-s trajectory (200 samples of a test
    recording from just before its onset) from ``--clients`` concurrent
-   clients, each sending ``--requests`` requests back to back: latency
-   percentiles and errors (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
+   clients, each sending ``--requests`` requests back to back (a saturating
+   closed loop), then paced (each client starting one every ``--interval`` s):
+   latency percentiles and errors (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
 2. one browser game: a viewer connected through the app's ``/viser`` proxy
    (a WebSocket client that reads every scene message), replaying test
    recordings back to back for ``--seconds``: the share of late ticks of its
@@ -37,6 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
     parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
     parser.add_argument("--requests", type=int, default=25, help="requests per client")
+    parser.add_argument(
+        "--interval",
+        type=float,
+        default=2.0,
+        help="paced run: each client starts a request every INTERVAL s (0: skip it)",
+    )
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the loop run")
     parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
     parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
@@ -59,7 +66,15 @@ def _trajectory(dataset: str) -> dict[str, Any]:
     }
 
 
-async def _load(url: str, body: bytes, clients: int, requests: int) -> tuple[list[float], int]:
+async def _load(
+    url: str, body: bytes, clients: int, requests: int, interval: float = 0.0
+) -> tuple[list[float], int]:
+    """Latencies of ``clients`` concurrent clients sending ``requests`` each.
+
+    ``interval`` 0: back to back (a saturating, closed loop); otherwise each
+    client starts a request every ``interval`` s (staggered), as players
+    submitting a 2-s movement each would.
+    """
     latencies: list[float] = []
     errors = 0
     headers = {"content-type": "application/json"}
@@ -68,9 +83,12 @@ async def _load(url: str, body: bytes, clients: int, requests: int) -> tuple[lis
         for _ in range(3):
             await client.post("/api/recognize", content=body, headers=headers)
 
-        async def worker() -> None:
+        async def worker(k: int) -> None:
             nonlocal errors
-            for _ in range(requests):
+            start = time.perf_counter() + interval * k / clients
+            for i in range(requests):
+                if interval > 0:
+                    await asyncio.sleep(max(0.0, start + i * interval - time.perf_counter()))
                 t0 = time.perf_counter()
                 try:
                     r = await client.post("/api/recognize", content=body, headers=headers)
@@ -81,7 +99,7 @@ async def _load(url: str, body: bytes, clients: int, requests: int) -> tuple[lis
                 latencies.append(time.perf_counter() - t0)
                 errors += not ok
 
-        await asyncio.gather(*(worker() for _ in range(clients)))
+        await asyncio.gather(*(worker(k) for k in range(clients)))
     return latencies, errors
 
 
@@ -201,19 +219,26 @@ def run(args: argparse.Namespace) -> int:
             time.sleep(0.3)
         if not args.skip_rest:
             body = json.dumps(_trajectory(args.dataset)).encode()
-            lat, errors = asyncio.run(_load(url, body, args.clients, args.requests))
-            ms = np.asarray(lat) * 1e3
-            out["recognize"] = {
-                "clients": args.clients,
-                "requests": int(ms.size),
-                "samples_per_request": 200,
-                "errors": errors,
-                "p50_ms": round(float(np.percentile(ms, 50)), 1),
-                "p90_ms": round(float(np.percentile(ms, 90)), 1),
-                "p99_ms": round(float(np.percentile(ms, 99)), 1),
-                "max_ms": round(float(ms.max()), 1),
-                "throughput_rps": round(ms.size / (ms.sum() / 1e3 / args.clients), 1),
-            }
+            runs = {"recognize": 0.0}
+            if args.interval > 0:
+                runs["recognize_paced"] = args.interval
+            for key, interval in runs.items():
+                t0 = time.perf_counter()
+                lat, errors = asyncio.run(_load(url, body, args.clients, args.requests, interval))
+                wall = time.perf_counter() - t0
+                ms = np.asarray(lat) * 1e3
+                out[key] = {
+                    "clients": args.clients,
+                    "interval_s": interval,
+                    "requests": int(ms.size),
+                    "samples_per_request": 200,
+                    "errors": errors,
+                    "p50_ms": round(float(np.percentile(ms, 50)), 1),
+                    "p90_ms": round(float(np.percentile(ms, 90)), 1),
+                    "p99_ms": round(float(np.percentile(ms, 99)), 1),
+                    "max_ms": round(float(ms.max()), 1),
+                    "throughput_rps": round(ms.size / wall, 1),
+                }
         if not args.skip_loop:
             out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
     finally:
@@ -225,10 +250,17 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    if "recognize" in out:
-        r = out["recognize"]
+    for key in ("recognize", "recognize_paced"):
+        if key not in out:
+            continue
+        r = out[key]
+        how = (
+            "back to back"
+            if r["interval_s"] == 0
+            else f"each starting one every {r['interval_s']:g} s"
+        )
         print(
-            f"POST /api/recognize (2-s trajectory), {r['clients']} concurrent clients, "
+            f"POST /api/recognize (2-s trajectory), {r['clients']} concurrent clients {how}, "
             f"{r['requests']} requests: p50 {r['p50_ms']} ms, p90 {r['p90_ms']} ms, "
             f"p99 {r['p99_ms']} ms, max {r['max_ms']} ms, {r['errors']} errors, "
             f"{r['throughput_rps']} req/s (targets p50 ≤ 30 ms, p99 ≤ 100 ms)"

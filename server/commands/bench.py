@@ -11,6 +11,8 @@ import importlib
 
 #: Benchmarks and their one-line help.
 BENCHMARKS: dict[str, str] = {
+    "train": "wall time to learn every action of the paper-protocol training split",
+    "recognize": "per-sample cost of the incremental recognizer with 8 hypotheses",
     "lwpr": "LWPR accuracy and speed on the reference library's benchmark data",
     "sim": "real-time factor of the simulated iCub (MuJoCo + Pinocchio IK + CLP control)",
     "server": "game server: POST /api/recognize under 20 clients, 100-Hz loop late ticks",
