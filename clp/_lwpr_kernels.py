@@ -21,6 +21,9 @@ scal      (4, n_out, cap)             beta0, sum_e2, SSp, w
 ints      (2, n_out, cap) int64       n_reg, trustworthy
 ws_vec    (N_WS_VEC, N)               scratch vectors
 ws_mat    (N_WS_MAT, N, N)            scratch matrices
+pc_*      see _refresh_predict_cache  prediction cache, derived from the above: compacted
+                                      trustworthy RFs with their slopes; rebuilt by the
+                                      first prediction after an update
 ========  ==========================  ======================================================
 
 Handle. The kernels do not take these arrays as arguments but a *handle*: the tuple
@@ -91,10 +94,18 @@ HANDLE_ARRAYS = (
     ("ints", np.int64, lambda n, n_out, cap: (len(INT_FIELDS), n_out, cap)),
     ("ws_vec", np.float64, lambda n, n_out, cap: (N_WS_VEC, n)),
     ("ws_mat", np.float64, lambda n, n_out, cap: (N_WS_MAT, n, n)),
+    ("pc_count", np.int64, lambda n, n_out, cap: (1 + n_out,)),
+    ("pc_index", np.int64, lambda n, n_out, cap: (n_out, cap)),
+    ("pc_scan", np.float64, lambda n, n_out, cap: (2, n_out, n, cap)),
+    ("pc_linear", np.float64, lambda n, n_out, cap: (n_out, cap, 2 * n + 1)),
+    ("pc_q", np.float64, lambda n, n_out, cap: (cap,)),
 )
+#: Arrays derived from the others, rebuilt when stale (see _refresh_predict_cache).
+CACHE_ARRAYS = ("pc_count", "pc_index", "pc_scan", "pc_linear", "pc_q")
 H_N, H_N_OUT, H_CAP = 0, 1, 2
 (H_PAR, H_FLAGS, H_INIT, H_NORM_IN, H_NORM_OUT, H_STATS, H_N_SEEN, H_COUNTS) = range(3, 11)
 (H_MAT, H_VEC, H_SCAL, H_INTS, H_WS_VEC, H_WS_MAT) = range(11, 17)
+(H_PC_COUNT, H_PC_INDEX, H_PC_SCAN, H_PC_LINEAR, H_PC_Q) = range(17, 22)
 
 W_UPDATE = 0.001  # only RFs activated above this are updated
 ERR_X, ERR_Y = -1, -2  # returned by update_rows for non-finite input
@@ -192,6 +203,32 @@ def _ws_vec(h):
 @njit(**_HELPER)
 def _ws_mat(h):
     return carray(_voidptr(h[H_WS_MAT]), (N_WS_MAT, h[H_N], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _pc_count(h):
+    return carray(_voidptr(h[H_PC_COUNT]), (1 + h[H_N_OUT],), np.int64)
+
+
+@njit(**_HELPER)
+def _pc_index(h):
+    return carray(_voidptr(h[H_PC_INDEX]), (h[H_N_OUT], h[H_CAP]), np.int64)
+
+
+@njit(**_HELPER)
+def _pc_scan(h):
+    return carray(_voidptr(h[H_PC_SCAN]), (2, h[H_N_OUT], h[H_N], h[H_CAP]), np.float64)
+
+
+@njit(**_HELPER)
+def _pc_linear(h):
+    shape = (h[H_N_OUT], h[H_CAP], 2 * h[H_N] + 1)
+    return carray(_voidptr(h[H_PC_LINEAR]), shape, np.float64)
+
+
+@njit(**_HELPER)
+def _pc_q(h):
+    return carray(_voidptr(h[H_PC_Q]), (h[H_CAP],), np.float64)
 
 
 @njit(**_HELPER)
@@ -653,6 +690,50 @@ def _update_output(h, d, yn):
     return yp / sum_w if sum_w > 0.0 else 0.0
 
 
+@njit(**_HELPER)
+def _refresh_predict_cache(h):
+    """Compact the trustworthy RFs of each output for prediction.
+
+    pc_index[d, m] is the m-th trustworthy RF of output d; pc_scan holds their centres and
+    diag(D) transposed, (2, n_out, N, cap), so that the distance scan runs over RFs in the
+    innermost loop; pc_linear[d, m] = (slope, mean_x, β0) with the RF's prediction
+    β0 + slopeᵀ (x − mean_x), the slope of its PLS fit over the directions in use (the
+    reference caches slopes too). pc_count = (valid, number per output).
+    """
+    mat, vec, scal, ints, counts = _mat(h), _vec(h), _scal(h), _ints(h), _counts(h)
+    pc_count, pc_index, pc_scan, pc_linear = _pc_count(h), _pc_index(h), _pc_scan(h), _pc_linear(h)
+    g = _ws_vec(h)[WS_XU]
+    n = h[H_N]
+    for d in range(h[H_N_OUT]):
+        m = 0
+        for k in range(counts[COUNT_NUM, d]):
+            if ints[INT_TRUST, d, k] == 0:
+                continue
+            pc_index[d, m] = k
+            for j in range(n):
+                pc_scan[0, d, j, m] = vec[VEC_C, d, k, j]
+                pc_scan[1, d, j, m] = mat[MAT_D, d, k, j, j]
+            n_reg = ints[INT_N_REG, d, k]
+            if vec[VEC_N_DATA, d, k, n_reg - 1] <= 2.0 * n:
+                n_reg -= 1
+            # ∂(Σ β_r s_r)/∂x by reverse accumulation through x_{r+1} = x_r − p_r s_r
+            for i in range(n):
+                g[i] = 0.0
+            for r in range(n_reg - 1, -1, -1):
+                ds = vec[VEC_BETA, d, k, r]
+                for i in range(n):
+                    ds -= mat[MAT_P, d, k, r, i] * g[i]
+                for i in range(n):
+                    g[i] += mat[MAT_U, d, k, r, i] * ds
+            for i in range(n):
+                pc_linear[d, m, i] = g[i]
+                pc_linear[d, m, n + i] = vec[VEC_MEAN_X, d, k, i]
+            pc_linear[d, m, 2 * n] = scal[SCAL_BETA0, d, k]
+            m += 1
+        pc_count[1 + d] = m
+    pc_count[0] = 1
+
+
 @njit(cache=True, error_model="numpy")
 def _rows_finite(A, start):
     for i in range(start, A.shape[0]):
@@ -676,6 +757,8 @@ def update_rows(X, Y, start, Y_pred, h):
         return ERR_X
     if not _rows_finite(Y, start):
         return ERR_Y
+    if start < n_rows:
+        _pc_count(h)[0] = 0
     counts, stats, n_seen = _counts(h), _stats(h), _n_seen(h)
     norm_in, norm_out = _norm_in(h), _norm_out(h)
     xn = _ws_vec(h)[WS_XN]
@@ -707,7 +790,11 @@ def predict_rows(X, cutoff, with_conf, Y_out, conf_out, h):
     """
     if not _rows_finite(X, 0):
         return False
-    vec, scal, ints, counts, ws = _vec(h), _scal(h), _ints(h), _counts(h), _ws_vec(h)
+    pc_count = _pc_count(h)
+    if pc_count[0] == 0:
+        _refresh_predict_cache(h)
+    vec, scal, ints, ws = _vec(h), _scal(h), _ints(h), _ws_vec(h)
+    pc_index, pc_scan, pc_linear, q = _pc_index(h), _pc_scan(h), _pc_linear(h), _pc_q(h)
     norm_in, norm_out, flags = _norm_in(h), _norm_out(h), _flags(h)
     n_rows, n = X.shape
     n_out = norm_out.shape[0]
@@ -719,31 +806,41 @@ def predict_rows(X, cutoff, with_conf, Y_out, conf_out, h):
         for i in range(n):
             xn[i] = X[row, i] / norm_in[i]
         for d in range(n_out):
+            n_trusted = pc_count[1 + d]
+            if diag:
+                for m in range(n_trusted):
+                    q[m] = 0.0
+                for j in range(n):
+                    xj = xn[j]
+                    for m in range(n_trusted):
+                        dx = xj - pc_scan[0, d, j, m]
+                        q[m] += pc_scan[1, d, j, m] * dx * dx
+            else:
+                for m in range(n_trusted):
+                    q[m] = _distance(h, d, pc_index[d, m], False)
             yp = 0.0
             sum_w = 0.0
             sum_wyy = 0.0
             sum_conf = 0.0
-            for k in range(counts[COUNT_NUM, d]):
-                if ints[INT_TRUST, d, k] == 0:
+            for m in range(n_trusted):
+                if q[m] > q_far:
                     continue
-                q = _distance(h, d, k, diag)
-                if q > q_far:
-                    continue
-                w = _kernel(q, kernel)[0]
+                w = _kernel(q[m], kernel)[0]
                 if w <= cutoff:
                     continue
-                n_reg = ints[INT_N_REG, d, k]
-                if vec[VEC_N_DATA, d, k, n_reg - 1] <= 2.0 * n:
-                    n_reg -= 1
+                yk = pc_linear[d, m, 2 * n]
                 for i in range(n):
-                    xc[i] = xn[i] - vec[VEC_MEAN_X, d, k, i]
-                _project(h, d, k, n_reg, WS_XMZ)
-                yk = scal[SCAL_BETA0, d, k]
-                for j in range(n_reg):
-                    yk += s[j] * vec[VEC_BETA, d, k, j]
+                    yk += pc_linear[d, m, i] * (xn[i] - pc_linear[d, m, n + i])
                 yp += w * yk
                 sum_w += w
                 if with_conf:
+                    k = pc_index[d, m]
+                    n_reg = ints[INT_N_REG, d, k]
+                    if vec[VEC_N_DATA, d, k, n_reg - 1] <= 2.0 * n:
+                        n_reg -= 1
+                    for i in range(n):
+                        xc[i] = xn[i] - vec[VEC_MEAN_X, d, k, i]
+                    _project(h, d, k, n_reg, WS_XMZ)
                     s2 = 0.0
                     for j in range(n_reg):
                         s2 += s[j] * s[j] / vec[VEC_SSS2, d, k, j]

@@ -26,6 +26,10 @@ LWPR v1.2.6 (Klanke, Vijayakumar & Schaal, JMLR 9, 2008), step by step:
   α, β0 (and the number of PLS directions, as the C library does) from the most active RF if
   that one is trustworthy and activated above 0.1 w_gen, else it starts from init_D,
   init_alpha and β0 = y.
+* A prediction is Σ w ŷ_k / Σ w over the trustworthy RFs with w > cutoff (0 if none), ŷ_k =
+  β0 + Σ_r β_r s_r(x − mean_x); as the reference does for its Jacobians, each RF's PLS fit is
+  folded into a slope once after training, so ŷ_k = β0 + slopeᵀ (x − mean_x). The confidence
+  bound follows lwpr_aux_predict_conf_one_T.
 
 Two inconsistencies of the reference are resolved as follows:
 
@@ -275,26 +279,19 @@ class LWPR:
     def __init__(self, config: LWPRConfig) -> None:
         self._config = config
         n, n_out = config.n_in, config.n_out
-        par, flags = _par_arrays(config)
         init_D = np.array(config.init_D)
         init_M = np.linalg.cholesky(init_D).T  # upper triangular, MᵀM = D
         if config.diag_only:
             init_M = np.diag(np.sqrt(np.diag(init_D)))
         cap = _INITIAL_CAPACITY
         self._a: dict[str, NDArray] = {
-            "par": par,
-            "flags": flags,
-            "init": np.ascontiguousarray(np.stack([init_D, init_M, np.array(config.init_alpha)])),
-            "norm_in": np.array(config.norm_in),
-            "norm_out": np.array(config.norm_out),
-            "stats": np.zeros((2, n)),
-            "n_seen": np.zeros(1, dtype=np.int64),
-            "counts": np.zeros((2, n_out), dtype=np.int64),
-            "ws_vec": np.zeros((_k.N_WS_VEC, n)),
-            "ws_mat": np.zeros((_k.N_WS_MAT, n, n)),
+            name: np.zeros(shape(n, n_out, cap), dtype=dtype)
+            for name, dtype, shape in _k.HANDLE_ARRAYS
         }
-        for name, _, dtype in _RF_BLOCKS:
-            self._a[name] = np.zeros(_RF_SHAPES[name](n, n_out, cap), dtype=dtype)
+        self._a["par"][:], self._a["flags"][:] = _par_arrays(config)
+        self._a["init"][:] = [init_D, init_M, np.array(config.init_alpha)]
+        self._a["norm_in"][:] = config.norm_in
+        self._a["norm_out"][:] = config.norm_out
         self._x_shape = (n,)
         self._y_shape = (n_out,)
         self._bind(cap)
@@ -305,11 +302,15 @@ class LWPR:
 
     def _grow(self, capacity: int) -> None:
         keep = min(self._capacity, capacity)
-        for name, _, _ in _RF_BLOCKS:
-            a = self._a[name]
-            b = np.zeros((*a.shape[:2], capacity, *a.shape[3:]), dtype=a.dtype)
-            b[:, :, :keep] = a[:, :, :keep]
-            self._a[name] = b
+        for name, dtype, shape in _k.HANDLE_ARRAYS:
+            new_shape = shape(*self._x_shape, *self._y_shape, capacity)
+            if new_shape == self._a[name].shape:
+                continue
+            grown = np.zeros(new_shape, dtype=dtype)
+            if name not in _k.CACHE_ARRAYS:  # RF blocks: (field, output, RF, ...)
+                grown[:, :, :keep] = self._a[name][:, :, :keep]
+            self._a[name] = grown
+        self._a["pc_count"][0] = 0
         self._bind(capacity)
 
     @property
