@@ -204,7 +204,12 @@ def run(args: argparse.Namespace) -> int:
         "--viser-port", str(viser_port), "--models", args.models, "--dataset", args.dataset,
         "--log-level", "warning",
     ]  # fmt: skip
-    server = subprocess.Popen(cmd, cwd=REPO, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    server = subprocess.Popen(
+        cmd,
+        cwd=REPO,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        stdout=subprocess.DEVNULL,  # keep this command's stdout for its own report
+    )
     out: dict[str, Any] = {"cpus": os.cpu_count()}
     try:
         deadline = time.monotonic() + 120

@@ -74,7 +74,7 @@ def test_observations_must_move_forward_in_time(game):
 def test_a_dragged_hand_is_scored_by_the_goal_it_came_closest_to(model_set):
     objects = {"LO": np.array([0.0, -0.15, 0.0]), "RO": np.array([0.0, 0.15, 0.0])}
     config = GameConfig(still_s=0.3, hold_s=0.5)
-    game = Game(model_set, objects, Robot(models=model_set), threshold=1e9, config=config)
+    game = Game(model_set, objects, Robot(models=model_set), threshold=1e300, config=config)
     game.start_cycle("drag", None, None, auto_end=True)
     goal = model_set.goal("T", objects["RO"])
     start = np.array([0.45, 0.0, 0.2])

@@ -236,7 +236,7 @@ def test_manager_capacity_and_close_all(model_set):
 
 def test_a_dragged_marker_is_sampled_by_the_clocked_loop(client, model_set):
     manager = client.app.state.clp.sessions
-    session = manager.create("viewer", threshold=1e6)  # never decides: the stop ends the cycle
+    session = manager.create("viewer", threshold=1e300)  # never decides: the stop ends the cycle
     objects = session.game.objects
     goal = model_set.goal("B", objects["LO"])
     start = np.array([0.45, 0.0, 0.2])
