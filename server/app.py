@@ -45,7 +45,7 @@ def warm_up(model_set: ModelSet) -> None:
 
     from clp.recognition import recognize
 
-    t = np.arange(60) * model_set.primitive.dt
+    t = np.arange(60, dtype=np.float64) * model_set.primitive.dt
     x = np.zeros((60, model_set.dims))
     x[:, 0] = 0.4 - 0.3 * np.clip(t - 0.1, 0, None)
     objects = {name: np.zeros(model_set.dims) for name in model_set.objects}

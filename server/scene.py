@@ -369,7 +369,7 @@ class ClientView:
 
     def _on_play(self) -> None:
         try:
-            self.mode.value = "Mocap replay"
+            self.mode.value = "Mocap replay"  # type: ignore[misc]
             recording = self._recording_for(self.recording.value)
             fraction = self.occluded.value / 100 if self.occlusion.value != "none" else 0.0
             condition = Condition(self.occlusion.value, fraction, float(self.speed.value))
@@ -389,7 +389,7 @@ class ClientView:
         self._uploads[rec.name] = rec
         options = self._recording_options()
         self.recording.options = options
-        self.recording.value = f"upload/{rec.name}"
+        self.recording.value = f"upload/{rec.name}"  # type: ignore[misc]
         self._message = f"Uploaded {f.name} ({rec.n_samples} samples); press Play."
 
     def _on_mode(self) -> None:
@@ -508,7 +508,11 @@ class ClientView:
 
     def _render_hypotheses(self, snap: GameSnapshot) -> None:
         rollouts = snap.rollouts
-        key = (len(rollouts), tuple(np.round(snap.signals, 3)), rollouts[:1].tobytes())
+        key: tuple[Any, ...] = (
+            len(rollouts),
+            tuple(np.round(snap.signals, 3)),
+            rollouts[:1].tobytes(),
+        )
         if len(rollouts) < 2:
             key = (0, (), 0)
         if key == self._last_curves:

@@ -127,9 +127,11 @@ def _viewer(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
     """A headless viewer through the app's /viser proxy that reads every scene message."""
     import viser
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     ws_url = url.replace("http://", "ws://") + "viser"
-    with connect(ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None) as ws:
+    protocol = Subprotocol(f"viser-v{viser.__version__}")
+    with connect(ws_url, subprotocols=[protocol], max_size=None) as ws:
         ws.send(_camera_message())
         while not stop.is_set():
             try:

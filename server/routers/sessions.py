@@ -56,7 +56,7 @@ def _session(state: AppState, session_id: str) -> Session:
 )
 def create_session(state: State, body: SessionCreate | None = None) -> dict[str, Any]:
     """Open a game (its own robot and recognizer); play it through ``/api/sessions/{id}/ws``."""
-    body = body or SessionCreate()
+    body = body or SessionCreate.model_validate({})
     objects = None
     if body.objects is not None:
         objects = {k: np.asarray(v, dtype=float) for k, v in body.objects.items()}
@@ -161,10 +161,10 @@ def parse_message(msg: Any) -> list[tuple[Any, ...]]:
     if kind == "end":
         return [("end", bool(msg.get("realtime", True)))]
     if kind == "threshold":
-        value = msg.get("value")
-        if not _finite(value) or value < 1:
-            raise ValueError(f"threshold must be a number >= 1, got {value!r}")
-        return [("threshold", float(value))]
+        threshold: Any = msg.get("value")
+        if not _finite(threshold) or threshold < 1:
+            raise ValueError(f"threshold must be a number >= 1, got {threshold!r}")
+        return [("threshold", float(threshold))]
     raise ValueError(f"unknown message type {kind!r}")
 
 
