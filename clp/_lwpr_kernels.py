@@ -584,7 +584,9 @@ def _check_add_projection(h, d, k):
         scal[SCAL_SSP, d, k] = 0.0
 
 
-@njit(**_HELPER)
+# _update_rf and _update_output are inlined into their only callers at the numba level: numba
+# re-optimises every callee inside each caller, so a shallower chain compiles much faster.
+@njit(inline="always", **_HELPER)
 def _update_rf(h, d, k, yn, w, dwdq, ddwdqdq):
     """Means, PLS, distance metric, directions and forgetting of one active RF; returns ŷ_k."""
     vec, scal, ints, ws, par = _vec(h), _scal(h), _ints(h), _ws_vec(h), _par(h)
@@ -635,7 +637,7 @@ def _remove_rf(h, d, k):
     counts[COUNT_PRUNED, d] += 1
 
 
-@njit(**_HELPER)
+@njit(inline="always", **_HELPER)
 def _update_output(h, d, yn):
     """Update every RF of output d with (ws_vec[XN], yn), then add or prune an RF; returns ŷ."""
     mat, scal, ints, counts = _mat(h), _scal(h), _ints(h), _counts(h)
