@@ -20,6 +20,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from clp.lwpr import LWPR, LWPRConfig
@@ -293,17 +294,47 @@ def activation_support(model: LWPR) -> Callable[[Array], Array]:
         ok = state["rf.trustworthy"][out, :n_rf].astype(bool)
         centres.append(state["rf.c"][out, :n_rf][ok])
         metrics.append(state["rf.D"][out, :n_rf][ok])
-    c = np.concatenate(centres)
-    d = np.concatenate(metrics)
+    c = np.ascontiguousarray(np.concatenate(centres))
+    d = np.ascontiguousarray(np.concatenate(metrics))
+    diag = bool(np.all(d == d * np.eye(d.shape[-1])))
+    norm_in = np.ascontiguousarray(norm_in, dtype=float)
 
     def support(z: Array) -> Array:
         if len(c) == 0:
             return np.zeros(z.shape[0])
-        dx = z[:, None, :] / norm_in - c[None]
-        q = np.einsum("bkn,knm,bkm->bk", dx, d, dx)
-        return np.exp(-0.5 * q.min(axis=1))
+        q = _smallest_distance(np.ascontiguousarray(z, dtype=float), norm_in, c, d, diag)
+        return np.exp(-0.5 * q)
 
     return support
+
+
+@njit(cache=True)
+def _smallest_distance(z, norm_in, c, d, diag):  # pragma: no cover - compiled
+    """min_k (x − c_k)ᵀ D_k (x − c_k) per row of z (x = z / norm_in), with early exit."""
+    n, dim = z.shape
+    out = np.empty(n)
+    x = np.empty(dim)
+    for b in range(n):
+        for i in range(dim):
+            x[i] = z[b, i] / norm_in[i]
+        best = np.inf
+        for k in range(c.shape[0]):
+            q = 0.0
+            if diag:
+                for i in range(dim):
+                    dx = x[i] - c[k, i]
+                    q += d[k, i, i] * dx * dx
+                    if q >= best:
+                        break
+            else:
+                for i in range(dim):
+                    dxi = x[i] - c[k, i]
+                    for j in range(dim):
+                        q += dxi * d[k, i, j] * (x[j] - c[k, j])
+            if q < best:
+                best = q
+        out[b] = best
+    return out
 
 
 def lwpr_forcing(model: LWPR, config: TrainingConfig) -> Forcing:

@@ -15,10 +15,10 @@ speeds are far from a human arm's (see :func:`speed_threshold`).
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy.signal import savgol_coeffs
 
@@ -176,12 +176,15 @@ class CausalEstimator:
 
     def __init__(self, config: SmoothingConfig) -> None:
         self.config = config
-        self._samples: deque[tuple[float, Array]] = deque()
         self.onset_speed = 0.0
+        self._t = np.empty(0)
+        self._x = np.empty((0, 0))
+        self._lo = 0
+        self._n = 0
 
     def reset(self) -> None:
         """Forget every sample."""
-        self._samples.clear()
+        self._lo = self._n = 0
 
     def add(self, t: float, x: Array) -> tuple[Array, Array] | None:
         """Add an observed sample; return (x̂, v̂) at t, or None while too few samples.
@@ -193,27 +196,82 @@ class CausalEstimator:
             t: time stamp (s), larger than the previous one.
             x: observed position, shape (d,).
         """
-        self._samples.append((float(t), np.asarray(x, dtype=float)))
-        while self._samples and self._samples[0][0] < t - self.config.causal_window_s - 1e-9:
-            self._samples.popleft()
-        span = t - self._samples[0][0]
-        if (
-            len(self._samples) < self.config.causal_order + 2
-            or span < 0.75 * self.config.causal_window_s
-        ):
+        x = np.asarray(x, dtype=float)
+        if self._x.shape[1:] != x.shape or self._n == len(self._t):
+            self._grow(x.shape)
+        self._t[self._n] = t
+        self._x[self._n] = x
+        self._n += 1
+        cut = t - self.config.causal_window_s - 1e-9
+        while self._t[self._lo] < cut:
+            self._lo += 1
+        count = self._n - self._lo
+        span = t - self._t[self._lo]
+        if count < self.config.causal_order + 2 or span < 0.75 * self.config.causal_window_s:
             return None
-        ts = np.fromiter((s[0] for s in self._samples), float, len(self._samples)) - t
-        xs = np.stack([s[1] for s in self._samples])
-        order = max(self.config.causal_order, self.config.onset_order)
-        vander = np.vander(ts, order + 1, increasing=True)
-        coef, *_ = np.linalg.lstsq(vander[:, : self.config.causal_order + 1], xs, rcond=None)
-        if self.config.onset_order == self.config.causal_order:
-            slope = coef[1]
-        else:
-            line, *_ = np.linalg.lstsq(vander[:, : self.config.onset_order + 1], xs, rcond=None)
-            slope = line[1]
-        self.onset_speed = float(np.linalg.norm(slope))
-        return coef[0], coef[1]
+        value, slope, onset_slope = _fit_at_end(
+            self._t[self._lo : self._n],
+            self._x[self._lo : self._n],
+            self.config.causal_order,
+            self.config.onset_order,
+        )
+        self.onset_speed = float(np.sqrt(np.dot(onset_slope, onset_slope)))
+        return value, slope
+
+    def _grow(self, shape: tuple[int, ...]) -> None:
+        keep = self._n - self._lo if self._x.shape[1:] == shape else 0
+        cap = max(64, 2 * keep)
+        t_new, x_new = np.empty(cap), np.empty((cap, *shape))
+        if keep:
+            t_new[:keep] = self._t[self._lo : self._n]
+            x_new[:keep] = self._x[self._lo : self._n]
+        self._t, self._x, self._lo, self._n = t_new, x_new, 0, keep
+
+
+@njit(cache=True)
+def _solve_spd(a, b):  # pragma: no cover - compiled
+    """Solve a x = b for a small symmetric positive definite a (Cholesky)."""
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = a[i, j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = np.sqrt(s) if i == j else s / low[j, j]
+    y = np.empty_like(b)
+    for i in range(n):
+        s = b[i].copy()
+        for k in range(i):
+            s -= low[i, k] * y[k]
+        y[i] = s / low[i, i]
+    out = np.empty_like(b)
+    for i in range(n - 1, -1, -1):
+        s = y[i].copy()
+        for k in range(i + 1, n):
+            s -= low[k, i] * out[k]
+        out[i] = s / low[i, i]
+    return out
+
+
+@njit(cache=True)
+def _fit_at_end(ts, xs, order, onset_order):  # pragma: no cover - compiled
+    """Least-squares polynomials in (t − t_end): (value, slope) and the onset fit's slope."""
+    n, d = xs.shape
+    p = max(order, onset_order) + 1
+    tau = ts - ts[n - 1]
+    powers = np.ones((n, p))
+    for k in range(1, p):
+        powers[:, k] = powers[:, k - 1] * tau
+    gram = powers.T @ powers
+    rhs = powers.T @ xs
+    coef = _solve_spd(gram[: order + 1, : order + 1].copy(), rhs[: order + 1].copy())
+    if onset_order == order:
+        return coef[0], coef[1], coef[1]
+    line = _solve_spd(
+        gram[: onset_order + 1, : onset_order + 1].copy(), rhs[: onset_order + 1].copy()
+    )
+    return coef[0], coef[1], line[1]
 
 
 def causal_states(t: Array, x: Array, config: SmoothingConfig) -> tuple[Array, Array]:

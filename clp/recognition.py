@@ -139,6 +139,13 @@ def decide(errors: Array, threshold: float) -> int | None:
     return int(order[0]) if errors[order[1]] - errors[order[0]] > np.log(threshold) else None
 
 
+def _median(values: deque[float]) -> float:
+    """Median of a short sequence (faster than np.median for a few values)."""
+    s = sorted(values)
+    n = len(s)
+    return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
 def hypotheses(model_set: ModelSet, objects: Mapping[str, Array]) -> list[Hypothesis]:
     """Every action × object pair (actions outer, objects inner)."""
     return [
@@ -241,7 +248,7 @@ class OnlineRecognizer:
             if t <= self._t_prev:
                 raise ValueError(f"time stamps must increase: {t} after {self._t_prev}")
             self._intervals.append(t - self._t_prev)
-        weight = float(np.median(self._intervals)) if self._intervals else 0.0
+        weight = _median(self._intervals) if self._intervals else 0.0
         if self._t_prev is not None:
             weight = min(weight, t - self._t_prev)
         self._t_prev = t
