@@ -29,6 +29,13 @@ def run(args: argparse.Namespace) -> int:
         train_with_progress(str(Path(args.dataset)), args.models)
     model_set = load_model_set(args.models)
     recs = read_dataset(args.dataset).test()[: args.recordings]
+    # Warm-up (numba caches load on first use), not timed.
+    warm = recs[0]
+    recognizer = OnlineRecognizer(
+        model_set, {o: warm.object_position(o) for o in model_set.objects}
+    )
+    for t, x in zip(warm.t, warm.wrist, strict=True):
+        recognizer.feed(t, x)
     per_sample = []
     for rec in recs:
         objects = {o: rec.object_position(o) for o in model_set.objects}
