@@ -1,0 +1,54 @@
+"""`clp train`, `clp recognize`, `clp evaluate` end to end on a small data set."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from clp.recordings import write_dataset
+from server.cli import main
+
+
+@pytest.fixture(scope="module")
+def trained(small_dataset, tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    write_dataset(root / "data", small_dataset)
+    assert main(["train", str(root / "data"), "--out", str(root / "models"), "--workers", "2"]) == 0
+    return root
+
+
+def test_evaluate_json_has_the_documented_keys(trained, capsys):
+    capsys.readouterr()
+    code = main(["evaluate", str(trained / "models"), str(trained / "data"), "--json"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"n", "success_rate", "undecided", "mean_decision_fraction", "confusion"} <= set(out)
+    matrix = out["confusion"]["matrix"]
+    assert len(matrix) == len(out["confusion"]["labels"]) == 8
+    assert all(len(row) == 9 for row in matrix)
+    assert sum(map(sum, matrix)) == out["n"] == 32
+    assert 0.0 <= out["success_rate"] <= 1.0
+
+
+def test_evaluate_with_occlusion_and_speed(trained, capsys):
+    capsys.readouterr()
+    args = ["evaluate", str(trained / "models"), str(trained / "data"), "--json"]
+    assert main([*args, "--occlusion", "end", "--occluded-fraction", "0.5", "--speed", "1.5"]) == 0
+    assert json.loads(capsys.readouterr().out)["n"] == 32
+
+
+def test_recognize_prints_signals_and_decision(trained, small_dataset, capsys):
+    rec = small_dataset.test()[0]
+    csv = trained / "data" / f"{rec.name}.csv"
+    capsys.readouterr()
+    assert main(["recognize", str(trained / "models"), str(csv), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["labels"]) == 8
+    assert len(out["signals"]) == len(out["t"])
+    assert out["decision"] is None or out["decision"]["label"] in out["labels"]
+
+
+def test_bad_paths_give_a_clear_error(tmp_path, capsys):
+    assert main(["evaluate", str(tmp_path / "none"), str(tmp_path / "none")]) == 2
+    assert "not a model set" in capsys.readouterr().err
