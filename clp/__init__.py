@@ -11,3 +11,38 @@ Notation (the paper's):
 The package is pure numpy math (numba for LWPR's inner loops); it never imports
 the server, the simulator or the 3-D scene.
 """
+
+from clp.evaluation import Condition, EvaluationResult, evaluate
+from clp.learning import ModelSet, TrainingConfig, train_model_set
+from clp.lwpr import LWPR, LWPRConfig
+from clp.model_io import load_model_set, save_model_set
+from clp.preprocess import SmoothingConfig
+from clp.primitive import Generator, PrimitiveConfig, rollout
+from clp.recognition import Decision, OnlineRecognizer, RecognitionConfig, recognize
+from clp.recordings import Dataset, Recording, read_dataset, read_recording, write_dataset
+
+__all__ = [
+    "LWPR",
+    "Condition",
+    "Dataset",
+    "Decision",
+    "EvaluationResult",
+    "Generator",
+    "LWPRConfig",
+    "ModelSet",
+    "OnlineRecognizer",
+    "PrimitiveConfig",
+    "RecognitionConfig",
+    "Recording",
+    "SmoothingConfig",
+    "TrainingConfig",
+    "evaluate",
+    "load_model_set",
+    "read_dataset",
+    "read_recording",
+    "recognize",
+    "rollout",
+    "save_model_set",
+    "train_model_set",
+    "write_dataset",
+]
