@@ -142,9 +142,9 @@ def run(args: argparse.Namespace) -> int:
     out = sys.stdout
     if not args.json:
         out.write(
-            f"{'config':16} {'data':16} {'nMSE (ref)':>17} {'per output':>22} "
-            f"{'RFs (ref)':>22} {'update µs (ref)':>16} {'update() µs':>11} "
-            f"{'predict µs (ref)':>16} {'batch8 µs/q':>11}\n"
+            f"{'config':16} {'data':16} {'nMSE (ref)':15} {'per output':22} {'RFs (ref)':22} "
+            f"{'update µs (ref)':15} {'update() µs':>11} {'predict µs (ref)':16} "
+            f"{'batch8 µs/q':>11}\n"
         )
     for name in names:
         path = args.data or _data_file(Path(args.params).parent, params[name]["data"])
@@ -160,13 +160,12 @@ def run(args: argparse.Namespace) -> int:
         ref_rfs = "/".join(str(v) for v in ref.get("receptive_fields_per_output", [])) or "-"
         rfs = "/".join(str(v) for v in result["receptive_fields"])
         per_output = " ".join(f"{v:.4f}" for v in result["nmse_per_output"])
+        nmse = f"{result['nmse']:.4f} ({_fmt(ref.get('nmse'), 4)})"
+        update = f"{result['update_us']:.2f} ({_fmt(ref.get('update_us'), 2)})"
+        predict = f"{result['predict_us']:.2f} ({_fmt(ref.get('predict_us'), 2)})"
         out.write(
-            f"{name:16} {path.name:16} "
-            f"{result['nmse']:.4f} ({_fmt(ref.get('nmse'), 4)}) {per_output:>22} "
-            f"{rfs + ' (' + ref_rfs + ')':>22} "
-            f"{result['update_us']:6.2f} ({_fmt(ref.get('update_us'), 2):>6}) "
-            f"{result['update_call_us']:11.2f} "
-            f"{result['predict_us']:6.2f} ({_fmt(ref.get('predict_us'), 2):>6}) "
+            f"{name:16} {path.name:16} {nmse:15} {per_output:22} {f'{rfs} ({ref_rfs})':22} "
+            f"{update:15} {result['update_call_us']:11.2f} {predict:16} "
             f"{result['predict_batch_us']:11.2f}\n"
         )
         out.flush()
