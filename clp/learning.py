@@ -279,15 +279,14 @@ class ModelSet:
             raise ValueError(f"unknown action {action!r}; known: {list(self.actions)}") from None
 
 
-def activation_support(model: LWPR) -> Callable[[Array], Array]:
-    """The largest activation of any trustworthy receptive field, as a function of z.
+def support_table(model: LWPR) -> tuple[Array, Array, bool, Array]:
+    """Centres, metrics, diagonality and input normalisation of the trustworthy RFs.
 
-    Built once from the model's state: returns a function mapping inputs of
-    shape (n, N) to the largest w_k = exp(−½ (x − c_k)ᵀ D_k (x − c_k)) over
-    every output's trustworthy receptive fields, shape (n,), in [0, 1].
+    Returns:
+        (c, D, diag, norm_in): c shape (K, N) and D shape (K, N, N) over every
+        output's trustworthy receptive fields (normalised input units).
     """
     state = model.to_state()
-    norm_in = state["config.norm_in"]
     counts = state["model.num_rfs"]
     centres, metrics = [], []
     for out, n_rf in enumerate(counts):
@@ -297,7 +296,17 @@ def activation_support(model: LWPR) -> Callable[[Array], Array]:
     c = np.ascontiguousarray(np.concatenate(centres))
     d = np.ascontiguousarray(np.concatenate(metrics))
     diag = bool(np.all(d == d * np.eye(d.shape[-1])))
-    norm_in = np.ascontiguousarray(norm_in, dtype=float)
+    return c, d, diag, np.ascontiguousarray(state["config.norm_in"], dtype=float)
+
+
+def activation_support(model: LWPR) -> Callable[[Array], Array]:
+    """The largest activation of any trustworthy receptive field, as a function of z.
+
+    Built once from the model's state: returns a function mapping inputs of
+    shape (n, N) to the largest w_k = exp(−½ (x − c_k)ᵀ D_k (x − c_k)) over
+    every output's trustworthy receptive fields, shape (n,), in [0, 1].
+    """
+    c, d, diag, norm_in = support_table(model)
 
     def support(z: Array) -> Array:
         if len(c) == 0:

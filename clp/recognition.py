@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from clp.learning import ModelSet
+from clp._rollout_kernel import clp_steps
+from clp.learning import ModelSet, support_table
 from clp.preprocess import CausalEstimator
-from clp.primitive import PrimitiveState, step
+from clp.primitive import PrimitiveState
 
 Array = NDArray[np.float64]
 
@@ -175,11 +176,7 @@ class OnlineRecognizer:
                     f"object {name!r} has shape {np.shape(pos)}, expected ({self._dims},)"
                 )
         self.hypotheses = hypotheses(model_set, objects)
-        self._groups = [
-            (action, np.array([i for i, h in enumerate(self.hypotheses) if h.action == action]))
-            for action in model_set.actions
-        ]
-        self._forcings = {a: model_set.forcing(a) for a in model_set.actions}
+        self._engine = _RolloutEngine(model_set, [h.action for h in self.hypotheses])
         self._onset_speed = (
             self.config.onset_speed or model_set.online_onset_speed or model_set.onset_speed
         )
@@ -288,6 +285,7 @@ class OnlineRecognizer:
         goals = np.stack([h.goal for h in self.hypotheses])
         self._state = PrimitiveState(np.tile(x0, (n, 1)), np.tile(v0, (n, 1)), goals)
         self._t_onset = t
+        self._state_at_onset_velocity = np.array(v0, dtype=float)
         self._rollout = [self._state.x.copy()]
 
     def _index(self, t: float) -> int:
@@ -297,16 +295,50 @@ class OnlineRecognizer:
 
     def _advance(self, k: int) -> None:
         assert self._state is not None
-        while len(self._rollout) <= k:
-            step(self._state, self._forcing, self.model_set.primitive)
-            self._rollout.append(self._state.x.copy())
+        n_steps = k + 1 - len(self._rollout)
+        if n_steps > 0:
+            self._rollout.extend(self._engine.advance(self._state, n_steps))
 
-    def _forcing(self, z: Array) -> tuple[Array, Array]:
-        f = np.empty((z.shape[0], self._dims))
-        support = np.empty(z.shape[0])
-        for action, idx in self._groups:
-            f[idx], support[idx] = self._forcings[action](z[idx])
-        return f, support
+
+class _RolloutEngine:
+    """Steps every hypothesis at once in compiled code (see clp._rollout_kernel).
+
+    Equivalent to :func:`clp.primitive.step` with each action's
+    :func:`clp.learning.lwpr_forcing`.
+    """
+
+    def __init__(self, model_set: ModelSet, actions_of: Sequence[str]) -> None:
+        self._models = [model_set.models[a].forcing_model for a in model_set.actions]
+        self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
+        tables = [support_table(m) for m in self._models]
+        dim = 2 * model_set.dims
+        self._c = np.ascontiguousarray(
+            np.concatenate([t[0] for t in tables]) if tables else np.zeros((0, dim))
+        )
+        self._d = np.ascontiguousarray(
+            np.concatenate([t[1] for t in tables]) if tables else np.zeros((0, dim, dim))
+        )
+        self._diag = np.array([t[2] for t in tables], dtype=np.bool_)
+        self._start = np.concatenate([[0], np.cumsum([len(t[0]) for t in tables])]).astype(np.int64)
+        self._norm = np.ascontiguousarray(np.stack([t[3] for t in tables]))
+        self._cutoff = float(self._models[0].config.predict_cutoff)
+        tr = model_set.training
+        self._lo, self._hi = float(tr.support_low), float(tr.support_high)
+        p = model_set.primitive
+        self._prim = np.array(
+            [p.K, p.D, p.p0, p.p1, p.p2, p.length_scale, p.goal_radius * p.length_scale, p.dt]
+        )
+
+    def advance(self, state: PrimitiveState, n_steps: int) -> Array:
+        """Advance ``state`` in place by ``n_steps``; positions after each step, (n_steps, n, d)."""
+        out = np.empty((n_steps, *state.x.shape))
+        handles = tuple(m._handle for m in self._models)  # valid while the models live
+        clp_steps(
+            n_steps, state.x, state.v, state.g, state.penalty_integral, self._model_of,
+            handles, self._cutoff, self._c, self._d, self._diag, self._start, self._norm,
+            self._lo, self._hi, self._prim, out,
+        )  # fmt: skip
+        return out
 
 
 @dataclass(frozen=True)

@@ -152,3 +152,37 @@ def test_bad_input_is_refused(small_model_set):
         rec.feed(0.01, np.zeros(2))
     with pytest.raises(ValueError, match="threshold must be >= 1"):
         RecognitionConfig(threshold=0.5)
+
+
+def test_compiled_rollouts_equal_the_reference_step(small_dataset, small_model_set):
+    """The recognizer's compiled step is clp.primitive.step with each action's lwpr_forcing."""
+    from clp.primitive import PrimitiveState, step
+    from clp.recognition import hypotheses
+
+    ms = small_model_set
+    rec = small_dataset.test()[1]
+    objs = objects_of(rec, ms)
+    res = recognize(ms, rec.t, rec.wrist, objs)
+    hyps = hypotheses(ms, objs)
+    goals = np.stack([h.goal for h in hyps])
+    x0 = res.rollouts[0]
+    online = OnlineRecognizer(ms, objs)
+    for t, x in zip(rec.t, rec.wrist, strict=True):
+        online.feed(t, x)
+        if online.onset_time is not None:
+            break
+    v0 = online._state_at_onset_velocity
+    state = PrimitiveState(x0, np.tile(v0, (len(hyps), 1)), goals)
+    forcings = {a: ms.forcing(a) for a in ms.actions}
+
+    def forcing(z):
+        f = np.empty((len(z), 3))
+        s = np.empty(len(z))
+        for a in ms.actions:
+            idx = [i for i, h in enumerate(hyps) if h.action == a]
+            f[idx], s[idx] = forcings[a](z[idx])
+        return f, s
+
+    for k in range(1, min(60, len(res.rollouts))):
+        step(state, forcing, ms.primitive)
+        assert_close(state.x, res.rollouts[k], atol=1e-10)
