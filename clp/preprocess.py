@@ -124,13 +124,13 @@ def smooth_derivatives(t: Array, x: Array, config: SmoothingConfig) -> tuple[Arr
         for lo, idx in ((0, range(half)), (n - window, range(n - half, n))):
             seg_t = t[lo : lo + window] - t[lo + half]
             coef = np.polynomial.polynomial.polyfit(seg_t, x[lo : lo + window], config.order)
-            for i in idx:
-                out[i] = _poly_derivative_at(coef, t[i] - t[lo + half], deriv)
+            taus = t[list(idx)] - t[lo + half]
+            out[list(idx)] = _poly_derivative_at(coef, taus, deriv).T
         outputs.append(out)
     return outputs[0], outputs[1], outputs[2]
 
 
-def _poly_derivative_at(coef: Array, tau: float, deriv: int) -> Array:
+def _poly_derivative_at(coef: Array, tau: Array, deriv: int) -> Array:
     """The ``deriv``-th derivative at tau of polynomials with coefficients coef (p+1, d)."""
     c = coef
     for _ in range(deriv):
