@@ -274,6 +274,34 @@ def _fit_at_end(ts, xs, order, onset_order):  # pragma: no cover - compiled
     return coef[0], coef[1], line[1]
 
 
+@njit(cache=True)
+def causal_fits(ts, xs, window, order, onset_order, min_count, min_span):  # pragma: no cover
+    """:meth:`CausalEstimator.add` for every sample of a trajectory (all observed).
+
+    Returns:
+        (valid, x̂, v̂, onset speed) per sample; the same numbers the estimator
+        gives sample by sample.
+    """
+    n, d = xs.shape
+    valid = np.zeros(n, dtype=np.bool_)
+    xh = np.full((n, d), np.nan)
+    vh = np.full((n, d), np.nan)
+    speed = np.zeros(n)
+    lo = 0
+    for i in range(n):
+        cut = ts[i] - window - 1e-9
+        while ts[lo] < cut:
+            lo += 1
+        if i + 1 - lo < min_count or ts[i] - ts[lo] < min_span:
+            continue
+        value, slope, onset_slope = _fit_at_end(ts[lo : i + 1], xs[lo : i + 1], order, onset_order)
+        valid[i] = True
+        xh[i] = value
+        vh[i] = slope
+        speed[i] = np.sqrt(np.sum(onset_slope * onset_slope))
+    return valid, xh, vh, speed
+
+
 def causal_states(t: Array, x: Array, config: SmoothingConfig) -> tuple[Array, Array]:
     """Run :class:`CausalEstimator` over a whole trajectory (NaN rows are missing).
 

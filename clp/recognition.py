@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from clp._rollout_kernel import clp_steps
 from clp.learning import ModelSet, support_table
-from clp.preprocess import CausalEstimator
+from clp.preprocess import CausalEstimator, causal_fits
 from clp.primitive import PrimitiveState
 
 Array = NDArray[np.float64]
@@ -240,6 +240,87 @@ class OnlineRecognizer:
             decision=self.decision,
         )
 
+    def observe_all(self, t: Array, x: Array, stop_at_decision: bool = False) -> RecognitionResult:
+        """Feed a whole observation at once; the same numbers as :meth:`feed` per sample.
+
+        The per-sample work (causal fits, rollout steps, errors) is batched: the
+        causal fits only look back, the rollouts are the same compiled steps,
+        and the errors are the same running sums, so the result is that of
+        feeding the samples one by one (the tests compare the two).
+        """
+        if self._t_prev is not None:
+            raise ValueError("observe_all needs a fresh recognizer (call reset())")
+        n = len(t)
+        seen = ~np.isnan(x).any(axis=1)
+        if x.shape[1] != self._dims:
+            raise ValueError(f"x has shape {x.shape}, expected (n, {self._dims})")
+        idx = np.flatnonzero(seen)
+        ts, xs = t[idx], np.ascontiguousarray(x[idx])
+        if len(ts) > 1 and not np.all(np.diff(ts) > 0):
+            bad = int(np.flatnonzero(np.diff(ts) <= 0)[0])
+            raise ValueError(f"time stamps must increase: {ts[bad + 1]} after {ts[bad]}")
+        intervals = np.diff(ts)
+        weights = np.zeros(len(ts))
+        for i in range(1, len(ts)):
+            weights[i] = min(_median(intervals[max(0, i - 16) : i]), intervals[i - 1])
+        sm = self.model_set.smoothing
+        valid, xh, vh, speed = causal_fits(
+            ts, xs, sm.causal_window_s, sm.causal_order, sm.onset_order,
+            sm.causal_order + 2, 0.75 * sm.causal_window_s,
+        )  # fmt: skip
+        errors = np.zeros((n, len(self.hypotheses)))
+        onset_at = np.flatnonzero(valid & (speed > self._onset_speed))
+        decided_at = n
+        if onset_at.size:
+            j = int(onset_at[0])
+            recent = np.flatnonzero(valid[: j + 1])[-64:]
+            back = self.config.onset_backdate * sm.causal_window_s
+            first = int(recent[ts[recent] >= ts[j] - back - 1e-9][0])
+            self._start(float(ts[first]), xh[first], vh[first])
+            acc = np.flatnonzero(valid)
+            acc = acc[acc > first]
+            dt = self.model_set.primitive.dt
+            ks = np.minimum(np.rint((ts[acc] - ts[first]) / dt).astype(int), self._n_horizon)
+            last_k = min(int(np.rint((t[-1] - ts[first]) / dt)), self._n_horizon)
+            self._advance(max(int(ks.max()) if ks.size else 0, max(last_k, 0)))
+            roll = np.stack(self._rollout)
+            dist = np.linalg.norm(roll[ks] - xh[acc][:, None, :], axis=-1)
+            running = np.cumsum(weights[acc][:, None] * dist / self._scale, axis=0)
+            # Replayed samples are only added at the onset sample j (as when fed one by one).
+            rows = np.maximum(idx[acc], idx[j])
+            keep = acc >= j
+            errors[rows[keep]] = running[keep]
+            # Carry the running errors over samples that add nothing.
+            filled = np.zeros(n, dtype=bool)
+            filled[rows[keep]] = True
+            last = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
+            errors = np.where((last >= 0)[:, None], errors[np.maximum(last, 0)], 0.0)
+            srt = np.sort(running, axis=1)
+            hits = np.flatnonzero(srt[:, 1] - srt[:, 0] > np.log(self.config.threshold))
+            if hits.size:
+                r = int(hits[0])
+                best = decide(running[r], self.config.threshold)
+                assert best is not None
+                h = self.hypotheses[best]
+                decided_at = int(rows[r])
+                self.decision = Decision(
+                    best, h.action, h.object, float(t[decided_at]), recognition_signals(running[r])
+                )
+        end = decided_at + 1 if (stop_at_decision and self.decision is not None) else n
+        self._t_prev = float(ts[-1]) if len(ts) else None
+        self.errors = errors[end - 1].copy() if end else self.errors
+        shifted = np.exp(-(errors[:end] - errors[:end].min(axis=1, keepdims=True)))
+        return RecognitionResult(
+            labels=tuple(self.labels),
+            t=t[:end],
+            signals=shifted / shifted.sum(axis=1, keepdims=True),
+            errors=errors[:end],
+            decision=self.decision,
+            onset_time=self.onset_time,
+            rollouts=self.simulate_until(float(t[end - 1])) if end else self.rollouts,
+            rollout_dt=self.model_set.primitive.dt,
+        )
+
     def _observe(self, t: float, x: Array) -> None:
         if self._t_prev is not None:
             if t <= self._t_prev:
@@ -263,11 +344,11 @@ class OnlineRecognizer:
             t0, x0, v0, _ = replay[0]
             self._start(t0, x0, v0)
             for ti, xi, _, wi in replay[1:]:
-                self._accumulate(ti, xi, wi)
+                self._accumulate(ti, xi, wi, now=t)
             return
-        self._accumulate(t, x_hat, weight)
+        self._accumulate(t, x_hat, weight, now=t)
 
-    def _accumulate(self, t: float, x_hat: Array, weight: float) -> None:
+    def _accumulate(self, t: float, x_hat: Array, weight: float, now: float) -> None:
         k = self._index(t)
         self._advance(k)
         dist = np.linalg.norm(self._rollout[k] - x_hat, axis=1)
@@ -277,7 +358,7 @@ class OnlineRecognizer:
             if best is not None:
                 h = self.hypotheses[best]
                 self.decision = Decision(
-                    best, h.action, h.object, t, recognition_signals(self.errors)
+                    best, h.action, h.object, now, recognition_signals(self.errors)
                 )
 
     def _start(self, t: float, x0: Array, v0: Array) -> None:
@@ -380,24 +461,7 @@ def recognize(
     if t.ndim != 1 or x.ndim != 2 or len(t) != len(x):
         raise ValueError(f"t has shape {t.shape} and x {x.shape}; expected (n,) and (n, d)")
     rec = OnlineRecognizer(model_set, objects, config)
-    signals, errors = [], []
-    for ti, xi in zip(t, x, strict=True):
-        out = rec.feed(ti, xi)
-        signals.append(out.signals)
-        errors.append(out.errors)
-        if stop_at_decision and out.decision is not None:
-            break
-    rollouts = rec.simulate_until(float(t[len(signals) - 1])) if signals else rec.rollouts
-    return RecognitionResult(
-        labels=tuple(rec.labels),
-        t=t[: len(signals)],
-        signals=np.asarray(signals),
-        errors=np.asarray(errors),
-        decision=rec.decision,
-        onset_time=rec.onset_time,
-        rollouts=rollouts,
-        rollout_dt=model_set.primitive.dt,
-    )
+    return rec.observe_all(t, x, stop_at_decision)
 
 
 def hypothesis_labels(actions: Sequence[str], objects: Sequence[str]) -> list[str]:

@@ -186,3 +186,24 @@ def test_compiled_rollouts_equal_the_reference_step(small_dataset, small_model_s
     for k in range(1, min(60, len(res.rollouts))):
         step(state, forcing, ms.primitive)
         assert_close(state.x, res.rollouts[k], atol=1e-10)
+
+
+@pytest.mark.parametrize("gap", [False, True])
+def test_batch_path_equals_feeding_sample_by_sample(small_dataset, small_model_set, gap):
+    ms = small_model_set
+    for rec in small_dataset.test()[::5]:
+        wrist = rec.wrist.copy()
+        if gap:
+            n = len(rec.t)
+            wrist[n // 3 : n // 3 + 25] = np.nan
+        objs = objects_of(rec, ms)
+        batch = recognize(ms, rec.t, wrist, objs)
+        online = OnlineRecognizer(ms, objs)
+        rows = [online.feed(t, x) for t, x in zip(rec.t, wrist, strict=True)]
+        assert_close(batch.errors, np.stack([r.errors for r in rows]), atol=1e-9)
+        assert (batch.decision is None) == (online.decision is None)
+        if batch.decision is not None:
+            assert batch.decision.label == online.decision.label
+            assert batch.decision.t == online.decision.t
+        assert batch.onset_time == online.onset_time
+        assert_close(batch.rollouts, online.simulate_until(float(rec.t[-1])))
