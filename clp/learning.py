@@ -14,6 +14,7 @@ a held-out part of the training demonstrations stops improving for
 from __future__ import annotations
 
 import dataclasses
+import functools
 import multiprocessing
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -282,10 +283,18 @@ class ModelSet:
 def support_table(model: LWPR) -> tuple[Array, Array, bool, Array]:
     """Centres, metrics, diagonality and input normalisation of the trustworthy RFs.
 
+    Cached per model and number of training samples seen (a model that learns
+    more gets a new table).
+
     Returns:
         (c, D, diag, norm_in): c shape (K, N) and D shape (K, N, N) over every
         output's trustworthy receptive fields (normalised input units).
     """
+    return _support_table(model, model.n_data)
+
+
+@functools.lru_cache(maxsize=64)
+def _support_table(model: LWPR, n_data: int) -> tuple[Array, Array, bool, Array]:
     state = model.to_state()
     counts = state["model.num_rfs"]
     centres, metrics = [], []
