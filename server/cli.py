@@ -13,7 +13,16 @@ import sys
 from collections.abc import Sequence
 
 #: Modules under ``server.commands`` that contribute subcommands, in help order.
-COMMAND_MODULES: tuple[str, ...] = ("core", "data", "bench", "robot", "serve", "client")
+COMMAND_MODULES: tuple[str, ...] = (
+    "core",
+    "data",
+    "bench",
+    "robot",
+    "serve",
+    "client",
+    "report",
+    "lasa",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
