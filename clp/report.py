@@ -641,7 +641,7 @@ def report_markdown(rep: dict, command: str = "") -> str:
         f"# CLP reproduction report: `{rep['dataset']}`",
         "",
         f"Model set trained on `{rep['model_set']}`; {rep['n_test']} test recordings for CLP, "
-        f"{rep['n_baseline']} of them (every {rep['config']['baseline_stride']}-th) for the "
+        f"{rep['n_baseline']} of them (every {rep['config']['baseline_stride']}th) for the "
         f"side-by-side comparisons with the baselines. Computed in {rep['compute_s']:.0f} s"
         f" (whole command {rep.get('total_s', rep['compute_s']):.0f} s).",
         "",
@@ -908,7 +908,7 @@ def _fig_lasa(out: Path, rep: dict, demos: Sequence[Any], reproductions: dict) -
     axes[0][0].legend(fontsize=7)
     fig.suptitle("LASA: rollouts from each held-out demonstration's start (model without it)")
     fig.tight_layout()
-    fig.savefig(out / "lasa_rollouts.png", dpi=80)
+    fig.savefig(out / "lasa_rollouts.png", dpi=65)
     plt.close(fig)
 
     per = rep["generation_per_shape"]
@@ -932,11 +932,14 @@ def lasa_markdown(rep: dict, command: str = "") -> str:
     """LASA.md for the numbers of :func:`clp.lasa.run_benchmark`."""
     cfg = rep["config"]
     rec = rep["recognition"]
+    samples = (
+        "all 1000 samples" if cfg["stride"] == 1 else f"every {cfg['stride']}th of the 1000 samples"
+    )
     lines = [
         "# LASA handwriting benchmark",
         "",
         f"Leave-one-out over folds {cfg['folds']} (6 demonstrations per shape trained, the 7th "
-        f"tested), every {cfg['stride']}-th sample, CLP K = {cfg['K']:g} /s², "
+        f"tested), {samples}, CLP K = {cfg['K']:g} /s², "
         f"D = {cfg['D']:g} /s, onset speed {cfg['onset_speed']:g} m/s. "
         f"{rep['times']['total']:.0f} s.",
         "",
@@ -965,9 +968,9 @@ def lasa_markdown(rep: dict, command: str = "") -> str:
         "",
         "![rollouts](lasa_rollouts.png)",
         "",
-        "DTW distance (DTWD, mm; per demonstration sample and the sum over the "
-        "1000/stride samples) and swept error area (SEA, mm²) between each demonstration "
-        "and the rollout from its start, mean (median):",
+        "DTW distance (DTWD, mm: the sum over the demonstration's samples, and per sample) "
+        "and swept error area (SEA, mm²) between each demonstration and the rollout from its "
+        "start at the demonstration's time stamps, mean (median):",
         "",
     ]
     rows = []
