@@ -126,12 +126,18 @@ def trace(
     rec: Recording,
     condition: Condition = Condition(),
     config: RecognitionConfig | None = None,
+    bounds: tuple[float, float] | None = None,
 ) -> Trace:
-    """Run the causal recognizer over a whole transformed recording."""
+    """Run the causal recognizer over a whole transformed recording.
+
+    Args:
+        bounds: the recording's movement (onset, end) if already known; by
+            default computed with :func:`movement_bounds`.
+    """
     if rec.action is None or rec.object is None:
         raise ValueError(f"recording {rec.name!r} has no action/object label")
     objects = {o: rec.object_position(o) for o in model_set.objects}
-    bounds = movement_bounds(rec.t, rec.wrist, model_set)
+    bounds = bounds or movement_bounds(rec.t, rec.wrist, model_set)
     t, x, (onset, end) = apply_condition(rec.t, rec.wrist, bounds, condition)
     result = recognize(model_set, t, x, objects, config)
     return Trace(

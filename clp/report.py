@@ -39,6 +39,7 @@ from clp.evaluation import (
     Trace,
     movement_bounds,
     outcomes_from_traces,
+    trace,
 )
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, hypothesis_labels, recognition_signals, recognize
@@ -49,7 +50,6 @@ from clp.sweeps import (
     Recognizers,
     adaptive_outcomes,
     best_threshold,
-    clp_trace,
     n_traces,
     prefix_accuracy,
     run_jobs,
@@ -455,7 +455,7 @@ def _fig5(out: Path, model_set: ModelSet, rec: Recording, labels, threshold) -> 
     config = RecognitionConfig(threshold=threshold)
     for ax, scen in zip(axes, SCENARIOS, strict=True):
         cond = Condition(scen, 0.2)
-        tr = clp_trace(model_set, rec, cond, config)
+        tr = trace(model_set, rec, cond, config)
         _plot_signals(ax, tr, labels, threshold, seen_mask(rec, model_set, cond))
         ax.set_title(f"20% occluded at the {_WHERE[scen]}: {rec.name}", fontsize=9)
     axes[0].legend(fontsize=7, ncol=2)

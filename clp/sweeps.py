@@ -37,9 +37,10 @@ from clp.evaluation import (
     Trace,
     apply_condition,
     movement_bounds,
+    trace,
 )
 from clp.learning import ModelSet
-from clp.recognition import RecognitionConfig, recognize
+from clp.recognition import RecognitionConfig
 from clp.recordings import Recording
 
 Array = NDArray[np.float64]
@@ -81,23 +82,6 @@ class Job:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
 
 
-def clp_trace(
-    model_set: ModelSet,
-    rec: Recording,
-    condition: Condition = Condition(),
-    config: RecognitionConfig | None = None,
-    bounds: Bounds | None = None,
-) -> Trace:
-    """:func:`clp.evaluation.trace` with the recording's movement bounds passed in."""
-    if rec.action is None or rec.object is None:
-        raise ValueError(f"recording {rec.name!r} has no action/object label")
-    objects = {o: rec.object_position(o) for o in model_set.objects}
-    bounds = bounds or movement_bounds(rec.t, rec.wrist, model_set)
-    t, x, (onset, end) = apply_condition(rec.t, rec.wrist, bounds, condition)
-    result = recognize(model_set, t, x, objects, config)
-    return Trace(rec.name, rec.label, result.t, result.errors, onset, end)
-
-
 def method_trace(
     recognizers: Recognizers,
     method: str,
@@ -108,7 +92,7 @@ def method_trace(
 ) -> Trace:
     """One recording's trace by ``method`` (``CLP``, ``DMP`` or ``DTW``)."""
     if method == "CLP":
-        return clp_trace(recognizers.model_set, rec, condition, config, bounds)
+        return trace(recognizers.model_set, rec, condition, config, bounds)
     if method == "DMP" and recognizers.dmp is not None:
         return dmp_trace(recognizers.dmp, rec, condition, config, bounds)
     if method == "DTW" and recognizers.dtw is not None:

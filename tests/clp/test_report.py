@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from clp.evaluation import Condition, Trace, evaluate, outcomes_from_traces, trace
+from clp.evaluation import Condition, Trace, evaluate, outcomes_from_traces
 from clp.model_io import save_model_set
 from clp.recognition import hypothesis_labels
 from clp.recordings import write_dataset
@@ -17,7 +17,6 @@ from clp.sweeps import (
     Recognizers,
     adaptive_decision,
     best_threshold,
-    clp_trace,
     occlusion_detected,
     prefix_accuracy,
     prefix_decision,
@@ -32,14 +31,6 @@ def _trace(errors, t=None, onset=0.0, end=1.0, label="a") -> Trace:
     errors = np.asarray(errors, dtype=float)
     t = np.linspace(0.0, 1.0, len(errors)) if t is None else np.asarray(t, dtype=float)
     return Trace("r", label, t, errors, onset, end)
-
-
-def test_clp_trace_equals_the_evaluation_trace(small_dataset, small_model_set):
-    rec = small_dataset.test()[2]
-    for cond in (Condition(), Condition("middle", 0.3), Condition(speed=1.7)):
-        a, b = clp_trace(small_model_set, rec, cond), trace(small_model_set, rec, cond)
-        assert_close(a.errors, b.errors)
-        assert (a.onset, a.end) == (b.onset, b.end)
 
 
 def test_occluding_zero_percent_equals_no_occlusion(small_dataset, small_model_set):
