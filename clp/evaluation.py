@@ -219,14 +219,26 @@ def outcomes_from_traces(
     Args:
         force: decide on the best hypothesis at the end when undecided (§V, 3).
     """
-    index = {lab: i for i, lab in enumerate(labels)}
-    confusion = np.zeros((len(labels), len(labels) + 1))
-    outcomes = []
+    decisions = []
     for tr in traces:
         k, t_dec = tr.decision(threshold)
         if k is None and force:
             k = tr.forced_decision()
             t_dec = float(tr.t[-1]) if k is not None else None
+        decisions.append((k, t_dec))
+    return result_from_decisions(traces, labels, decisions)
+
+
+def result_from_decisions(
+    traces: Sequence[Trace],
+    labels: Sequence[str],
+    decisions: Sequence[tuple[int | None, float | None]],
+) -> EvaluationResult:
+    """Metrics of given (hypothesis index, decision time) per trace."""
+    index = {lab: i for i, lab in enumerate(labels)}
+    confusion = np.zeros((len(labels), len(labels) + 1))
+    outcomes = []
+    for tr, (k, t_dec) in zip(traces, decisions, strict=True):
         pred = labels[k] if k is not None else None
         frac = None
         if t_dec is not None:

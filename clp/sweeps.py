@@ -33,10 +33,10 @@ from clp.baselines.dtw import DTWModelSet, dtw_trace
 from clp.evaluation import (
     Condition,
     EvaluationResult,
-    Outcome,
     Trace,
     apply_condition,
     movement_bounds,
+    result_from_decisions,
     trace,
 )
 from clp.learning import ModelSet
@@ -222,25 +222,6 @@ def adaptive_decision(
         return None, None
     k = int(hits[0])
     return int(np.argmin(tr.errors[k])), float(tr.t[k])
-
-
-def result_from_decisions(
-    traces: Sequence[Trace],
-    labels: Sequence[str],
-    decisions: Sequence[tuple[int | None, float | None]],
-) -> EvaluationResult:
-    """Metrics of given (hypothesis index, decision time) per trace."""
-    index = {lab: i for i, lab in enumerate(labels)}
-    confusion = np.zeros((len(labels), len(labels) + 1))
-    outcomes = []
-    for tr, (k, t_dec) in zip(traces, decisions, strict=True):
-        pred = labels[k] if k is not None else None
-        frac = None
-        if t_dec is not None:
-            frac = (t_dec - tr.onset) / max(tr.end - tr.onset, 1e-9)
-        outcomes.append(Outcome(tr.name, tr.true_label, pred, frac))
-        confusion[index[tr.true_label], index[pred] if pred is not None else len(labels)] += 1
-    return EvaluationResult(tuple(labels), tuple(outcomes), confusion)
 
 
 def adaptive_outcomes(
