@@ -25,7 +25,13 @@ from numba import njit
 from numpy.typing import NDArray
 
 from clp.lwpr import LWPR, LWPRConfig
-from clp.preprocess import SmoothingConfig, movement_segment, smooth_derivatives, speed_threshold
+from clp.preprocess import (
+    SmoothingConfig,
+    causal_fits,
+    movement_segment,
+    smooth_derivatives,
+    speed_threshold,
+)
 from clp.primitive import (
     Forcing,
     PrimitiveConfig,
@@ -397,21 +403,26 @@ def _train_action(
     )
 
 
-def rest_speed(recordings: Sequence[Recording], smoothing: SmoothingConfig) -> float:
-    """Largest causal onset-fit speed before the movement starts, over recordings."""
-    from clp.preprocess import CausalEstimator
-
+def rest_speed(
+    recordings: Sequence[Recording], threshold: float, smoothing: SmoothingConfig
+) -> float:
+    """Largest causal onset-fit speed in the rest before each movement (up to 0.1 s before
+    its onset by the offline ``threshold``), over recordings."""
     peak = 0.0
     for rec in recordings:
-        est = CausalEstimator(smoothing)
-        x, v, _ = smooth_derivatives(rec.t, rec.wrist, smoothing)
-        onset, _ = movement_segment(np.linalg.norm(v, axis=1), smoothing.onset_speed)
-        onset_t = rec.t[onset]
-        for ti, xi in zip(rec.t, rec.wrist, strict=True):
-            if ti >= onset_t - 0.1:
-                break
-            if not np.isnan(xi).any() and est.add(ti, xi) is not None:
-                peak = max(peak, est.onset_speed)
+        _, v, _ = smooth_derivatives(rec.t, rec.wrist, smoothing)
+        onset, _ = movement_segment(np.linalg.norm(v, axis=1), threshold)
+        rest = rec.t < rec.t[onset] - 0.1
+        seen = rest & ~np.isnan(rec.wrist).any(axis=1)
+        if seen.sum() < 2:
+            continue
+        valid, _, _, speed = causal_fits(
+            rec.t[seen], np.ascontiguousarray(rec.wrist[seen]), smoothing.causal_window_s,
+            smoothing.causal_order, smoothing.onset_order, smoothing.causal_order + 2,
+            0.75 * smoothing.causal_window_s,
+        )  # fmt: skip
+        if valid.any():
+            peak = max(peak, float(speed[valid].max()))
     return peak
 
 
@@ -472,7 +483,9 @@ def train_model_set(
     else:
         models = {job[0]: _train_action(*job, progress) for job in jobs}
     return ModelSet(
-        online_onset_speed=max(threshold, 1.25 * rest_speed(recordings, config.smoothing)),
+        online_onset_speed=max(
+            threshold, 1.25 * rest_speed(recordings, threshold, config.smoothing)
+        ),
         actions=tuple(dataset.actions),
         objects=tuple(dataset.objects),
         dims=demos[0].x.shape[1],

@@ -188,6 +188,7 @@ class OnlineRecognizer:
         """Forget the observation: the next sample may start a new one."""
         self._estimator = CausalEstimator(self.model_set.smoothing)
         self._t_onset: float | None = None
+        self._onset_state: tuple[Array, Array] | None = None
         self._t_prev: float | None = None
         self._intervals: deque[float] = deque(maxlen=16)
         self._recent: deque[tuple[float, Array, Array, float]] = deque(maxlen=64)
@@ -200,6 +201,11 @@ class OnlineRecognizer:
     def labels(self) -> list[str]:
         """Hypothesis labels, e.g. ``["L(LO)", "L(RO)", ...]``."""
         return [h.label for h in self.hypotheses]
+
+    @property
+    def onset_state(self) -> tuple[Array, Array] | None:
+        """(x, ẋ) from which the mental simulation started, or None before the onset."""
+        return self._onset_state
 
     @property
     def onset_time(self) -> float | None:
@@ -366,7 +372,7 @@ class OnlineRecognizer:
         goals = np.stack([h.goal for h in self.hypotheses])
         self._state = PrimitiveState(np.tile(x0, (n, 1)), np.tile(v0, (n, 1)), goals)
         self._t_onset = t
-        self._state_at_onset_velocity = np.array(v0, dtype=float)
+        self._onset_state = (np.array(x0, dtype=float), np.array(v0, dtype=float))
         self._rollout = [self._state.x.copy()]
 
     def _index(self, t: float) -> int:

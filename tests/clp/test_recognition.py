@@ -171,7 +171,7 @@ def test_compiled_rollouts_equal_the_reference_step(small_dataset, small_model_s
         online.feed(t, x)
         if online.onset_time is not None:
             break
-    v0 = online._state_at_onset_velocity
+    _, v0 = online.onset_state
     state = PrimitiveState(x0, np.tile(v0, (len(hyps), 1)), goals)
     forcings = {a: ms.forcing(a) for a in ms.actions}
 
