@@ -66,6 +66,12 @@ def clp_steps(
     conf = np.empty((n, d))
     xn = np.empty(2 * d)
     rows = np.empty(n, dtype=np.int64)
+    # The support saturates: once some RF has w >= sup_hi it is 1 whatever the
+    # nearest RF is, so the scan stops there (q_full is -2 ln sup_hi, a hair
+    # smaller so that exp(-q/2) >= sup_hi holds despite rounding). The RF that
+    # was nearest at the previous step is tried first.
+    q_full = -2.0 * np.log(sup_hi) * (1.0 - 1e-12) - 1e-12
+    near = np.full(n, -1, dtype=np.int64)
     for step in range(n_steps):
         for i in range(n):
             for j in range(d):
@@ -81,13 +87,18 @@ def clp_steps(
             if count == 0:
                 continue
             predict_rows(zm[:count], cutoff, False, fm[:count], conf[:count], handles[m])
+            lo_k, hi_k = sup_start[m], sup_start[m + 1]
             for r in range(count):
                 i = rows[r]
                 f[i] = fm[r]
                 for j in range(2 * d):
                     xn[j] = z[i, j] / sup_norm[m, j]
                 best = np.inf
-                for k in range(sup_start[m], sup_start[m + 1]):
+                first = near[i] if lo_k <= near[i] < hi_k else lo_k
+                for t in range(hi_k - lo_k):
+                    k = first + t
+                    if k >= hi_k:
+                        k -= hi_k - lo_k
                     q = 0.0
                     if sup_diag[m]:
                         for j in range(2 * d):
@@ -102,6 +113,9 @@ def clp_steps(
                                 q += dxa * sup_d[k, a, b] * (xn[b] - sup_c[k, b])
                     if q < best:
                         best = q
+                        near[i] = k
+                        if best <= q_full:
+                            break
                 w = np.exp(-0.5 * best) if best < np.inf else 0.0
                 s = (w - sup_lo) / (sup_hi - sup_lo)
                 support[i] = min(max(s, 0.0), 1.0)

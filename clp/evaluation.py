@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from clp.learning import ModelSet
-from clp.preprocess import movement_segment, smooth_derivatives
+from clp.preprocess import movement_segment, smooth_velocity
 from clp.recognition import RecognitionConfig, hypothesis_labels, recognize
 from clp.recordings import Recording
 
@@ -59,7 +59,7 @@ class Condition:
 
 def movement_bounds(t: Array, x: Array, model_set: ModelSet) -> tuple[float, float]:
     """Onset and end time of the movement by the speed rule (offline smoothing)."""
-    _, v, _ = smooth_derivatives(t, x, model_set.smoothing)
+    v = smooth_velocity(t, x, model_set.smoothing)
     onset, end = movement_segment(np.linalg.norm(v, axis=1), model_set.onset_speed)
     return float(t[onset]), float(t[end])
 

@@ -26,15 +26,18 @@ positions and velocities come from :class:`~clp.preprocess.CausalEstimator`.
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from clp._rollout_kernel import clp_steps
 from clp.learning import ModelSet, support_table
+from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, causal_fits
 from clp.primitive import PrimitiveState
 
@@ -140,11 +143,42 @@ def decide(errors: Array, threshold: float) -> int | None:
     return int(order[0]) if errors[order[1]] - errors[order[0]] > np.log(threshold) else None
 
 
-def _median(values: deque[float]) -> float:
+_INTERVALS = 16
+"""Number of recent sample intervals whose median is the nominal interval."""
+
+
+def _median(values: Sequence[float]) -> float:
     """Median of a short sequence (faster than np.median for a few values)."""
     s = sorted(values)
     n = len(s)
     return s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+
+
+@njit(cache=True)
+def _sample_weights(ts):  # pragma: no cover - compiled
+    """The weight of each sample in eq. 11's integral, as :meth:`OnlineRecognizer.feed` sets it.
+
+    The median of the last 16 intervals (as :func:`_median`), and never more
+    than the last interval (0 for the first sample).
+    """
+    n = len(ts)
+    weights = np.zeros(n)
+    recent = np.empty(_INTERVALS)
+    for i in range(1, n):
+        count = min(i, _INTERVALS)
+        for k in range(count):  # the last ``count`` intervals, insertion-sorted
+            value = ts[i - count + k + 1] - ts[i - count + k]
+            at = k
+            while at > 0 and recent[at - 1] > value:
+                recent[at] = recent[at - 1]
+                at -= 1
+            recent[at] = value
+        if count % 2:
+            median = recent[count // 2]
+        else:
+            median = 0.5 * (recent[count // 2 - 1] + recent[count // 2])
+        weights[i] = min(median, ts[i] - ts[i - 1])
+    return weights
 
 
 def hypotheses(model_set: ModelSet, objects: Mapping[str, Array]) -> list[Hypothesis]:
@@ -190,10 +224,11 @@ class OnlineRecognizer:
         self._t_onset: float | None = None
         self._onset_state: tuple[Array, Array] | None = None
         self._t_prev: float | None = None
-        self._intervals: deque[float] = deque(maxlen=16)
+        self._intervals: deque[float] = deque(maxlen=_INTERVALS)
         self._recent: deque[tuple[float, Array, Array, float]] = deque(maxlen=64)
         self._state: PrimitiveState | None = None
-        self._rollout: list[Array] = []
+        self._rollout = np.empty((0, len(self.hypotheses), self._dims))
+        self._n_rollout = 0
         self.errors = np.zeros(len(self.hypotheses))
         self.decision: Decision | None = None
 
@@ -215,9 +250,7 @@ class OnlineRecognizer:
     @property
     def rollouts(self) -> Array:
         """Simulated positions so far, shape (n_steps, n_hypotheses, d)."""
-        if not self._rollout:
-            return np.zeros((0, len(self.hypotheses), self._dims))
-        return np.stack(self._rollout)
+        return self._rollout[: self._n_rollout].copy()
 
     def simulate_until(self, t: float) -> Array:
         """Extend the mental simulation to cover time t and return it (see ``rollouts``)."""
@@ -265,10 +298,7 @@ class OnlineRecognizer:
         if len(ts) > 1 and not np.all(np.diff(ts) > 0):
             bad = int(np.flatnonzero(np.diff(ts) <= 0)[0])
             raise ValueError(f"time stamps must increase: {ts[bad + 1]} after {ts[bad]}")
-        intervals = np.diff(ts)
-        weights = np.zeros(len(ts))
-        for i in range(1, len(ts)):
-            weights[i] = min(_median(intervals[max(0, i - 16) : i]), intervals[i - 1])
+        weights = _sample_weights(ts)
         sm = self.model_set.smoothing
         valid, xh, vh, speed = causal_fits(
             ts, xs, sm.causal_window_s, sm.causal_order, sm.onset_order,
@@ -289,7 +319,7 @@ class OnlineRecognizer:
             ks = np.minimum(np.rint((ts[acc] - ts[first]) / dt).astype(int), self._n_horizon)
             last_k = min(int(np.rint((t[-1] - ts[first]) / dt)), self._n_horizon)
             self._advance(max(int(ks.max()) if ks.size else 0, max(last_k, 0)))
-            roll = np.stack(self._rollout)
+            roll = self._rollout[: self._n_rollout]
             dist = np.linalg.norm(roll[ks] - xh[acc][:, None, :], axis=-1)
             running = np.cumsum(weights[acc][:, None] * dist / self._scale, axis=0)
             # Replayed samples are only added at the onset sample j (as when fed one by one).
@@ -373,7 +403,9 @@ class OnlineRecognizer:
         self._state = PrimitiveState(np.tile(x0, (n, 1)), np.tile(v0, (n, 1)), goals)
         self._t_onset = t
         self._onset_state = (np.array(x0, dtype=float), np.array(v0, dtype=float))
-        self._rollout = [self._state.x.copy()]
+        self._rollout = np.empty((self._n_horizon + 1, n, self._dims))
+        self._rollout[0] = self._state.x
+        self._n_rollout = 1
 
     def _index(self, t: float) -> int:
         assert self._t_onset is not None
@@ -382,9 +414,11 @@ class OnlineRecognizer:
 
     def _advance(self, k: int) -> None:
         assert self._state is not None
-        n_steps = k + 1 - len(self._rollout)
+        n_steps = k + 1 - self._n_rollout
         if n_steps > 0:
-            self._rollout.extend(self._engine.advance(self._state, n_steps))
+            done = self._n_rollout
+            self._engine.advance(self._state, n_steps, self._rollout[done : done + n_steps])
+            self._n_rollout += n_steps
 
 
 class _RolloutEngine:
@@ -397,17 +431,10 @@ class _RolloutEngine:
     def __init__(self, model_set: ModelSet, actions_of: Sequence[str]) -> None:
         self._models = [model_set.models[a].forcing_model for a in model_set.actions]
         self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
-        tables = [support_table(m) for m in self._models]
-        dim = 2 * model_set.dims
-        self._c = np.ascontiguousarray(
-            np.concatenate([t[0] for t in tables]) if tables else np.zeros((0, dim))
+        models = tuple(self._models)
+        self._c, self._d, self._diag, self._start, self._norm = _joint_support(
+            models, tuple(m.n_data for m in models), 2 * model_set.dims
         )
-        self._d = np.ascontiguousarray(
-            np.concatenate([t[1] for t in tables]) if tables else np.zeros((0, dim, dim))
-        )
-        self._diag = np.array([t[2] for t in tables], dtype=np.bool_)
-        self._start = np.concatenate([[0], np.cumsum([len(t[0]) for t in tables])]).astype(np.int64)
-        self._norm = np.ascontiguousarray(np.stack([t[3] for t in tables]))
         self._cutoff = float(self._models[0].config.predict_cutoff)
         tr = model_set.training
         self._lo, self._hi = float(tr.support_low), float(tr.support_high)
@@ -416,9 +443,13 @@ class _RolloutEngine:
             [p.K, p.D, p.p0, p.p1, p.p2, p.length_scale, p.goal_radius * p.length_scale, p.dt]
         )
 
-    def advance(self, state: PrimitiveState, n_steps: int) -> Array:
-        """Advance ``state`` in place by ``n_steps``; positions after each step, (n_steps, n, d)."""
-        out = np.empty((n_steps, *state.x.shape))
+    def advance(self, state: PrimitiveState, n_steps: int, out: Array | None = None) -> Array:
+        """Advance ``state`` in place by ``n_steps``; positions after each step, (n_steps, n, d).
+
+        ``out``, if given, is a C-contiguous array of that shape to write them to.
+        """
+        if out is None:
+            out = np.empty((n_steps, *state.x.shape))
         handles = tuple(m._handle for m in self._models)  # valid while the models live
         clp_steps(
             n_steps, state.x, state.v, state.g, state.penalty_integral, self._model_of,
@@ -426,6 +457,29 @@ class _RolloutEngine:
             self._lo, self._hi, self._prim, out,
         )  # fmt: skip
         return out
+
+
+@functools.lru_cache(maxsize=32)
+def _joint_support(
+    models: tuple[LWPR, ...], n_data: tuple[int, ...], dim: int
+) -> tuple[Array, Array, Array, Array, Array]:
+    """Every model's support table (:func:`clp.learning.support_table`) in one set of arrays.
+
+    Cached per models and their sample counts, as the tables are.
+    """
+    tables = [support_table(m) for m in models]
+    c = np.ascontiguousarray(
+        np.concatenate([t[0] for t in tables]) if tables else np.zeros((0, dim))
+    )
+    d = np.ascontiguousarray(
+        np.concatenate([t[1] for t in tables]) if tables else np.zeros((0, dim, dim))
+    )
+    diag = np.array([t[2] for t in tables], dtype=np.bool_)
+    start = np.concatenate([[0], np.cumsum([len(t[0]) for t in tables])]).astype(np.int64)
+    norm = np.ascontiguousarray(np.stack([t[3] for t in tables]))
+    for a in (c, d, diag, start, norm):
+        a.setflags(write=False)
+    return c, d, diag, start, norm
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from clp.preprocess import (
     fill_gaps,
     movement_segment,
     smooth_derivatives,
+    smooth_velocity,
     speed_threshold,
 )
 from tests.helpers import assert_close
@@ -24,6 +25,23 @@ def test_derivatives_of_a_cubic_are_exact_everywhere():
     assert_close(xs, x, atol=1e-9)
     assert_close(v, np.stack([3 * t**2 - 1, 4 * t], axis=1), atol=1e-8)
     assert_close(a, np.stack([6 * t, 4 + 0 * t], axis=1), atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_compiled_velocity_equals_the_offline_filter(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(30, 300))
+    t = np.cumsum(rng.uniform(0.008, 0.012, n))  # irregular sampling
+    x = np.cumsum(rng.normal(0, 0.01, (n, 3)), axis=0)
+    x[rng.random(n) < 0.1] = np.nan  # occluded samples
+    _, v, _ = smooth_derivatives(t, x, SmoothingConfig())
+    assert_close(smooth_velocity(t, x, SmoothingConfig()), v, atol=1e-11)
+
+
+def test_compiled_velocity_refuses_a_trajectory_shorter_than_the_window():
+    t = np.arange(10) * 0.01
+    with pytest.raises(ValueError, match="shorter than the 25-sample window"):
+        smooth_velocity(t, np.zeros((10, 3)), SmoothingConfig())
 
 
 def test_offline_smoothing_does_not_shift_time():
