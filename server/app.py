@@ -24,6 +24,7 @@ from server.routers import models, pages, recognition, recordings, sessions
 from server.routers.deps import AppState
 from server.sessions import SessionManager
 from server.settings import Settings
+from server.workers import warm_up
 
 logger = logging.getLogger(__name__)
 
@@ -36,20 +37,6 @@ when rs_top1 / rs_top2 exceeds Υ, and answers with the counter action.
 
 Play it in the browser at [/](/) or headlessly with `clp client play`.
 """
-
-
-def warm_up(model_set: ModelSet) -> None:
-    """Run every learned forcing term once, so that compiling or loading its kernels
-    happens now and not in the first tick of a game."""
-    import numpy as np
-
-    from clp.recognition import recognize
-
-    t = np.arange(60, dtype=np.float64) * model_set.primitive.dt
-    x = np.zeros((60, model_set.dims))
-    x[:, 0] = 0.4 - 0.3 * np.clip(t - 0.1, 0, None)
-    objects = {name: np.zeros(model_set.dims) for name in model_set.objects}
-    recognize(model_set, t, x, objects)
 
 
 def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
@@ -88,7 +75,13 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             from server.workers import RecognitionWorkers
 
             stored = settings.models_dir if model_set is None else None
-            state.workers = RecognitionWorkers(ms, stored, settings.recognize_workers)
+            state.workers = await RecognitionWorkers.start(
+                ms,
+                stored,
+                settings.recognize_workers,
+                settings.max_request_samples,
+                settings.recognize_timeout_s,
+            )
         manager.start_reaper()
         app.state.clp = state
         # The 100-Hz loops wake every 10 ms; a short GIL switch interval (5 ms by

@@ -77,10 +77,8 @@ class RecognizeRequest(BaseModel):
     def arrays(self) -> tuple[Array, Array, dict[str, Array]]:
         """(t (n,), wrist (n, 3) with NaN rows where not seen, objects name → (3,))."""
         t = np.asarray(self.t, dtype=float)
-        wrist = np.full((len(self.wrist), 3), np.nan)
-        for i, w in enumerate(self.wrist):
-            if w is not None:
-                wrist[i] = w
+        gap = [math.nan] * 3
+        wrist = np.array([gap if w is None else w for w in self.wrist], dtype=float)
         objects = {k: np.asarray(v, dtype=float) for k, v in self.objects.items()}
         return t, wrist, objects
 

@@ -57,6 +57,8 @@ class Settings:
     """Longest trajectory accepted by ``POST /api/recognize`` (200 s at 100 Hz)."""
     recognize_workers: int = 2
     """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
+    recognize_timeout_s: float = 60.0
+    """A recognition taking longer gets a 504, and its worker process is replaced."""
 
     def __post_init__(self) -> None:
         for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir"):
@@ -79,6 +81,8 @@ class Settings:
             raise ValueError(f"scene_hz must be in (0, tick_hz], got {self.scene_hz}")
         if self.recognize_workers < 0:
             raise ValueError(f"recognize_workers must be >= 0, got {self.recognize_workers}")
+        if not self.recognize_timeout_s > 0:
+            raise ValueError(f"recognize_timeout_s must be > 0, got {self.recognize_timeout_s}")
         if self.max_request_samples < 2:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
 

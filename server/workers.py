@@ -1,26 +1,40 @@
-"""Worker processes for ``POST /api/recognize``: the recognizer off the server's interpreter.
+"""``POST /api/recognize`` off the server's interpreter: the request body in, the response out.
 
-Recognizing a trajectory is CPU-bound Python (tens of milliseconds for 2 s at
+Recognizing a trajectory is CPU-bound (a few milliseconds for 2 s at
 100 Hz). Run in the server process it would hold the GIL against the 100-Hz
-game loops and use one core; a small pool of worker processes (spawned, each
-loading the model set from disk once) runs it beside them. The job returns
-the response's JSON bytes, so the serialization happens in the worker too.
+game loops and use one core. A small pool of worker processes (spawned, each
+loading the model set from disk once) runs it beside them.
+
+The server process only moves bytes: it hands a worker the raw JSON body and
+returns the worker's status and JSON bytes as they are, so parsing,
+validation, recognition and serialization all happen in the worker. Each
+worker holds one end of a socket pair; a message is a 4-byte big-endian
+length and the bytes (a reply also has a 2-byte status first), so a request
+costs the server process two small socket writes and reads on its event loop
+and no thread hand-off or pickling.
+
+A worker that dies or overruns ``timeout_s`` is replaced; its request gets a
+503 or 504 with a message saying so.
 """
 
 from __future__ import annotations
 
 import asyncio
-import json
+import collections
+import contextlib
 import logging
 import multiprocessing
 import shutil
+import socket
+import struct
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from clp.evaluation import movement_bounds
 from clp.learning import ModelSet
@@ -30,7 +44,8 @@ Array = NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 
-_MODEL_SET: ModelSet | None = None
+_LENGTH = struct.Struct(">I")
+_REPLY = struct.Struct(">HI")
 
 
 def recognition_response(
@@ -65,82 +80,315 @@ def recognition_response(
         rollouts = {
             "t0": result.onset_time,
             "dt": result.rollout_dt,
-            "positions": np.round(result.rollouts, 5).tolist(),
+            "positions": np.round(result.rollouts, 5),
         }
     out: dict[str, Any] = {
         "labels": list(result.labels),
         "decision": decision,
         "onset_time": result.onset_time,
         "movement": None if movement is None else list(movement),
-        "t": result.t.tolist(),
-        "signals": np.round(result.signals, 6).tolist(),
+        "t": np.ascontiguousarray(result.t),
+        "signals": np.round(result.signals, 6),
         "rollouts": rollouts,
     }
-    return json.dumps(out, separators=(",", ":")).encode()
+    return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
-def _init_worker(models_dir: str) -> None:
-    global _MODEL_SET
+def warm_up(model_set: ModelSet) -> None:
+    """Run every learned forcing term once, so that compiling or loading its kernels
+    happens now and not in the first tick of a game."""
+    t = np.arange(60, dtype=np.float64) * model_set.primitive.dt
+    x = np.zeros((60, model_set.dims))
+    x[:, 0] = 0.4 - 0.3 * np.clip(t - 0.1, 0, None)
+    objects = {name: np.zeros(model_set.dims) for name in model_set.objects}
+    recognize(model_set, t, x, objects)
+
+
+def _error(detail: object) -> bytes:
+    return orjson.dumps({"detail": detail})
+
+
+def handle_recognize(model_set: ModelSet, body: bytes, max_samples: int) -> tuple[int, bytes]:
+    """Status and JSON body of ``POST /api/recognize`` for a raw request body.
+
+    Validation errors are 422 in FastAPI's shape (``detail``: a list of
+    ``loc``, ``msg``, ``type``, with ``loc`` starting at ``body``).
+    """
+    from server.schemas import RecognizeRequest
+
+    try:
+        request = RecognizeRequest.model_validate_json(body)
+    except ValidationError as e:
+        errors = e.errors(include_url=False, include_context=False, include_input=False)
+        for err in errors:
+            err["loc"] = ("body", *err["loc"])
+        return 422, _error(errors)
+    if len(request.t) > max_samples:
+        return 422, _error(f"t has {len(request.t)} samples; at most {max_samples}")
+    if model_set.dims != 3:
+        return 422, _error(f"the models are {model_set.dims}-D; wrist samples are 3-D")
+    t, wrist, objects = request.arrays()
+    try:
+        content = recognition_response(
+            model_set, t, wrist, objects, request.threshold, request.include_rollouts
+        )
+    except ValueError as e:  # e.g. an object name the recognizer cannot use
+        return 422, _error(str(e))
+    return 200, content
+
+
+def _recv_exactly(sock: socket.socket, n: int) -> bytes | None:
+    parts, got = [], 0
+    while got < n:
+        chunk = sock.recv(min(n - got, 1 << 20))
+        if not chunk:
+            return None
+        parts.append(chunk)
+        got += len(chunk)
+    return b"".join(parts)
+
+
+def _worker_main(sock: socket.socket, models_dir: str, max_samples: int) -> None:
+    """A worker process: load the model set, say ready, then answer requests until EOF."""
     from clp.model_io import load_model_set
 
-    _MODEL_SET = load_model_set(models_dir)
+    model_set = load_model_set(models_dir)
+    warm_up(model_set)
+    sock.sendall(_REPLY.pack(0, 0))
+    while True:
+        head = _recv_exactly(sock, _LENGTH.size)
+        if head is None:
+            return
+        body = _recv_exactly(sock, _LENGTH.unpack(head)[0])
+        if body is None:
+            return
+        try:
+            status, content = handle_recognize(model_set, body, max_samples)
+        except Exception as e:  # keep serving; the client gets a 500 naming the error
+            logger.exception("recognition failed")
+            status, content = 500, _error(f"recognition failed: {type(e).__name__}: {e}")
+        sock.sendall(_REPLY.pack(status, len(content)) + content)
 
 
-def _job(
-    t: Array, wrist: Array, objects: dict[str, Array], threshold: float, include_rollouts: bool
-) -> bytes:
-    assert _MODEL_SET is not None, "worker not initialised"
-    return recognition_response(_MODEL_SET, t, wrist, objects, threshold, include_rollouts)
+class _Worker:
+    """One worker process, its socket and the requests it has been sent, in order."""
 
+    def __init__(
+        self,
+        process: Any,
+        sock: socket.socket,
+        reader: asyncio.StreamReader,
+        writer: asyncio.StreamWriter,
+    ) -> None:
+        self.process, self.sock, self.reader, self.writer = process, sock, reader, writer
+        self.pending: collections.deque[asyncio.Future[tuple[int, bytes]]] = collections.deque()
+        self.replies: asyncio.Task[None] | None = None
 
-def _warm_up() -> bool:
-    return _MODEL_SET is not None
+    async def read_replies(self) -> None:
+        """Hand each reply to the oldest waiting request, until the worker's end closes."""
+        while True:
+            head = await self.reader.readexactly(_REPLY.size)
+            status, length = _REPLY.unpack(head)
+            content = await self.reader.readexactly(length)
+            future = self.pending.popleft()
+            if not future.done():  # a request whose client went away is dropped
+                future.set_result((status, content))
+
+    def fail(self, error: BaseException) -> None:
+        while self.pending:
+            future = self.pending.popleft()
+            if not future.done():
+                future.set_exception(error)
+
+    def stop(self) -> None:
+        if self.replies is not None:
+            self.replies.cancel()
+        # The transport closes its socket on a later loop iteration; shut it down
+        # now so that the worker sees the end at once and exits.
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
+        self.writer.close()
+        self.process.join(5)
+        if self.process.is_alive():
+            self.process.kill()
+            self.process.join(5)
+        self.fail(ConnectionError("the recognition worker was stopped"))
 
 
 class RecognitionWorkers:
-    """A pool of processes holding the model set.
+    """A pool of processes holding the model set; create it with :meth:`start`.
+
+    Requests are pipelined: each worker is sent up to ``depth`` requests
+    ahead, so it never waits for the server process to be scheduled between
+    two of them; a request goes to the worker with the fewest outstanding.
 
     Args:
-        model_set: the server's model set.
-        models_dir: where it is stored; when it is not (a model set built in
-            memory), it is saved to a temporary folder for the workers to load.
+        models_dir: a stored model set the workers load.
         workers: number of processes.
+        max_samples: longest trajectory accepted (``Settings.max_request_samples``).
+        timeout_s: a request that takes longer gets a 504 and its worker is replaced.
+        depth: requests outstanding per worker.
     """
 
-    def __init__(self, model_set: ModelSet, models_dir: Path | None, workers: int) -> None:
+    def __init__(
+        self,
+        models_dir: Path,
+        workers: int,
+        max_samples: int,
+        timeout_s: float = 60.0,
+        depth: int = 2,
+    ) -> None:
+        if workers < 1 or depth < 1:
+            raise ValueError(f"need workers >= 1 and depth >= 1, got {workers} and {depth}")
+        self.models_dir = models_dir
+        self.workers = workers
+        self.max_samples = max_samples
+        self.timeout_s = timeout_s
+        self.depth = depth
+        self._tmp: Path | None = None
+        self._context = multiprocessing.get_context("spawn")
+        self._slots = asyncio.Semaphore(workers * depth)
+        self._ready: list[_Worker] = []
+        self._available = asyncio.Event()
+        self._all: set[_Worker] = set()
+        self._respawning: set[asyncio.Task[None]] = set()
+        self._closed = False
+
+    @classmethod
+    async def start(
+        cls,
+        model_set: ModelSet,
+        models_dir: Path | None,
+        workers: int,
+        max_samples: int,
+        timeout_s: float = 60.0,
+    ) -> RecognitionWorkers:
+        """Spawn the workers and wait until each has loaded the models.
+
+        ``models_dir`` None (a model set built in memory): it is saved to a
+        temporary folder for the workers to load, removed on :meth:`close`.
+        """
         from clp.model_io import model_set_exists, save_model_set
 
-        self._tmp: Path | None = None
+        tmp = None
         if models_dir is None or not model_set_exists(models_dir):
-            self._tmp = Path(tempfile.mkdtemp(prefix="clp-workers-"))
-            models_dir = save_model_set(model_set, self._tmp / "models")
-        self.workers = workers
-        self.pool = ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_init_worker,
-            initargs=(str(models_dir),),
-        )
-        for future in [self.pool.submit(_warm_up) for _ in range(workers)]:
-            future.result(timeout=300)
+            tmp = Path(tempfile.mkdtemp(prefix="clp-workers-"))
+            models_dir = save_model_set(model_set, tmp / "models")
+        pool = cls(models_dir, workers, max_samples, timeout_s)
+        pool._tmp = tmp
+        try:
+            for worker in await asyncio.gather(*(pool._spawn() for _ in range(workers))):
+                pool._add(worker)
+        except BaseException:
+            pool.close()
+            raise
         logger.info("%d recognition workers ready (models %s)", workers, models_dir)
+        return pool
 
-    async def recognize(
-        self,
-        t: Array,
-        wrist: Array,
-        objects: dict[str, Array],
-        threshold: float,
-        include_rollouts: bool,
-    ) -> bytes:
-        """Run the job in a worker and return the response's JSON bytes."""
-        loop = asyncio.get_running_loop()
-        return await loop.run_in_executor(
-            self.pool, _job, t, wrist, objects, threshold, include_rollouts
+    async def _spawn(self) -> _Worker:
+        ours, theirs = socket.socketpair()
+        process = self._context.Process(
+            target=_worker_main,
+            args=(theirs, str(self.models_dir), self.max_samples),
+            name="clp-recognize",
+            daemon=True,
         )
+        process.start()
+        theirs.close()
+        reader, writer = await asyncio.open_connection(sock=ours, limit=1 << 20)
+        worker = _Worker(process, ours, reader, writer)
+        self._all.add(worker)
+        try:
+            await asyncio.wait_for(reader.readexactly(_REPLY.size), timeout=300)
+        except (asyncio.IncompleteReadError, TimeoutError) as e:
+            self._discard(worker)
+            raise RuntimeError(
+                f"a recognition worker did not start (exit code {process.exitcode})"
+            ) from e
+        worker.replies = asyncio.get_running_loop().create_task(self._serve(worker))
+        return worker
+
+    async def _serve(self, worker: _Worker) -> None:
+        """Read the worker's replies; when it dies, fail what it had and replace it."""
+        try:
+            await worker.read_replies()
+        except (OSError, asyncio.IncompleteReadError):
+            worker.process.join(1)
+            code = worker.process.exitcode
+            worker.fail(ConnectionError(f"the recognition worker stopped (exit code {code})"))
+            logger.warning("a recognition worker stopped (exit code %s): replacing it", code)
+            self._replace(worker)
+
+    def _add(self, worker: _Worker) -> None:
+        self._ready.append(worker)
+        self._available.set()
+
+    async def recognize(self, body: bytes) -> tuple[int, bytes]:
+        """Status and JSON bytes of ``POST /api/recognize`` for this raw body."""
+        if self._closed:
+            return 503, _error("the server is shutting down")
+        try:
+            await asyncio.wait_for(self._slots.acquire(), self.timeout_s)
+        except TimeoutError:
+            return 504, _error(f"no recognition worker was free within {self.timeout_s:g} s")
+        try:
+            if not self._ready:  # one is being replaced: wait for it
+                try:
+                    await asyncio.wait_for(self._available.wait(), self.timeout_s)
+                except TimeoutError:
+                    return 503, _error("no recognition worker is running (see the server log)")
+            worker = min(self._ready, key=lambda w: len(w.pending))
+            future: asyncio.Future[tuple[int, bytes]] = asyncio.get_running_loop().create_future()
+            worker.pending.append(future)
+            worker.writer.write(_LENGTH.pack(len(body)) + body)
+            try:
+                # On a timeout or a cancelled request the future is cancelled and
+                # the worker's reply, when it comes, dropped.
+                return await asyncio.wait_for(future, self.timeout_s)
+            except TimeoutError:
+                self._replace(worker)
+                return 504, _error(f"recognition took longer than {self.timeout_s:g} s")
+            except OSError as e:  # the worker died with this request (see _serve)
+                return 503, _error(f"{e}; retry")
+        finally:
+            self._slots.release()
+
+    def _discard(self, worker: _Worker) -> None:
+        self._all.discard(worker)
+        if worker in self._ready:
+            self._ready.remove(worker)
+            if not self._ready:
+                self._available.clear()
+        with contextlib.suppress(OSError):
+            worker.process.kill()
+        worker.stop()
+
+    def _replace(self, worker: _Worker) -> None:
+        if worker not in self._all:
+            return  # already replaced (another of its requests failed first)
+        self._discard(worker)
+        if self._closed:
+            return
+
+        async def respawn() -> None:
+            try:
+                self._add(await self._spawn())
+            except RuntimeError:
+                logger.exception("could not replace a recognition worker")
+
+        task = asyncio.get_running_loop().create_task(respawn())
+        self._respawning.add(task)  # keep a reference until it finishes
+        task.add_done_callback(self._respawning.discard)
 
     def close(self) -> None:
         """Stop the workers (and remove a temporary model copy)."""
-        self.pool.shutdown(wait=True, cancel_futures=True)
+        self._closed = True
+        for task in list(self._respawning):
+            task.cancel()
+        for worker in list(self._all):
+            worker.stop()
+        self._all.clear()
+        self._ready.clear()
+        self._available.clear()
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)

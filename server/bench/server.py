@@ -3,11 +3,13 @@
 Starts ``clp serve`` in a subprocess on free loopback ports (so the load
 generator does not share the server's interpreter), then
 
-1. ``POST /api/recognize`` with a 2-s trajectory (200 samples of a test
-   recording from just before its onset) from ``--clients`` concurrent
-   clients, each sending ``--requests`` requests back to back (a saturating
-   closed loop), then paced (each client starting one every ``--interval`` s):
-   latency percentiles and errors (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
+1. ``POST /api/recognize`` with 2-s trajectories (200 samples of the test
+   recordings from just before their onsets, a different one each request)
+   from ``--clients`` concurrent clients on their own keep-alive connections,
+   each sending ``--requests`` requests back to back (a saturating closed
+   loop), then paced (each client starting one every ``--interval`` s):
+   latency percentiles and errors, where a 200 without a decision counts as
+   one too (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
 2. one browser game: a viewer connected through the app's ``/viser`` proxy
    (a WebSocket client that reads every scene message), replaying test
    recordings back to back for ``--seconds``: the share of late ticks of its
@@ -28,6 +30,7 @@ from typing import Any
 
 import httpx
 import numpy as np
+import uvloop
 
 from server.live import free_port
 from server.settings import REPO
@@ -50,56 +53,124 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true")
 
 
-def _trajectory(dataset: str) -> dict[str, Any]:
+def _trajectories(dataset: str) -> list[bytes]:
+    """Request bodies: 2 s (200 samples) of each test recording from just before its onset.
+
+    Every request of the run carries a different recording's trajectory in
+    turn, as different players' reaches would (nothing can be reused between
+    requests).
+    """
     from clp.recordings import read_dataset
 
-    rec = read_dataset(dataset).test()[0]
-    speed = np.linalg.norm(np.gradient(rec.wrist, rec.t, axis=0), axis=1)
-    onset = int(np.argmax(np.nan_to_num(speed) > 0.05))
-    start = max(0, onset - 20)
-    sl = slice(start, start + 200)
-    return {
-        "t": rec.t[sl].tolist(),
-        "wrist": [None if np.isnan(w).any() else w.tolist() for w in rec.wrist[sl]],
-        "objects": {o: rec.object_position(o).tolist() for o in ("LO", "RO")},
-        "threshold": 4,
-    }
+    bodies = []
+    for rec in read_dataset(dataset).test():
+        speed = np.linalg.norm(np.gradient(rec.wrist, rec.t, axis=0), axis=1)
+        onset = int(np.argmax(np.nan_to_num(speed) > 0.05))
+        start = max(0, onset - 20)
+        sl = slice(start, start + 200)
+        if len(rec.t[sl]) < 200:
+            continue
+        body = {
+            "t": rec.t[sl].tolist(),
+            "wrist": [None if np.isnan(w).any() else w.tolist() for w in rec.wrist[sl]],
+            "objects": {o: rec.object_position(o).tolist() for o in ("LO", "RO")},
+            "threshold": 4,
+        }
+        bodies.append(json.dumps(body).encode())
+    if not bodies:
+        raise ValueError(f"no test recording of {dataset} has 200 samples from its onset")
+    return bodies
+
+
+class _Connection:
+    """A minimal HTTP/1.1 keep-alive client connection for the load generator.
+
+    httpx spends about as much CPU per request as the server's HTTP stack; on a
+    2-core machine where generator and server share the cores that would be
+    measured as server latency. This sends a fixed POST and reads the response
+    (Content-Length or chunked), nothing more.
+    """
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host, self.port = host, port
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        if self.writer is None or self.writer.is_closing():
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        assert self.reader is not None
+        head = (
+            f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        )
+        self.writer.write(head.encode() + body)
+        status_line, *lines = (await self.reader.readuntil(b"\r\n\r\n")).split(b"\r\n")
+        status = int(status_line.split()[1])
+        headers = {}
+        for line in lines:
+            if b":" in line:
+                key, value = line.split(b":", 1)
+                headers[key.strip().lower()] = value.strip()
+        if b"content-length" in headers:
+            content = await self.reader.readexactly(int(headers[b"content-length"]))
+        elif headers.get(b"transfer-encoding") == b"chunked":
+            parts = []
+            while size := int((await self.reader.readuntil(b"\r\n")).strip(), 16):
+                parts.append(await self.reader.readexactly(size + 2))
+            await self.reader.readuntil(b"\r\n")
+            content = b"".join(p[:-2] for p in parts)
+        else:
+            raise ValueError("response without Content-Length or chunked encoding")
+        if headers.get(b"connection") == b"close":
+            self.close()
+        return status, content
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
 
 
 async def _load(
-    url: str, body: bytes, clients: int, requests: int, interval: float = 0.0
+    url: str, bodies: list[bytes], clients: int, requests: int, interval: float = 0.0
 ) -> tuple[list[float], int]:
     """Latencies of ``clients`` concurrent clients sending ``requests`` each.
 
-    ``interval`` 0: back to back (a saturating, closed loop); otherwise each
-    client starts a request every ``interval`` s (staggered), as players
-    submitting a 2-s movement each would.
+    Each client has its own keep-alive connection. ``interval`` 0: back to back
+    (a saturating, closed loop); otherwise each client starts a request every
+    ``interval`` s (staggered), as players submitting a 2-s movement each would.
+    A response counts as an error unless it is 200 with a decision in it.
     """
     latencies: list[float] = []
     errors = 0
-    headers = {"content-type": "application/json"}
-    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-    async with httpx.AsyncClient(base_url=url, timeout=60, limits=limits) as client:
-        for _ in range(3):
-            await client.post("/api/recognize", content=body, headers=headers)
+    address = httpx.URL(url)
+    connections = [_Connection(address.host, address.port or 80) for _ in range(clients)]
+    for c in connections:  # connect and warm up
+        await c.post("/api/recognize", bodies[0])
 
-        async def worker(k: int) -> None:
-            nonlocal errors
-            start = time.perf_counter() + interval * k / clients
-            for i in range(requests):
-                if interval > 0:
-                    await asyncio.sleep(max(0.0, start + i * interval - time.perf_counter()))
-                t0 = time.perf_counter()
-                try:
-                    r = await client.post("/api/recognize", content=body, headers=headers)
-                    await r.aread()
-                    ok = r.status_code == 200
-                except httpx.HTTPError:
-                    ok = False
-                latencies.append(time.perf_counter() - t0)
-                errors += not ok
+    async def worker(k: int) -> None:
+        nonlocal errors
+        start = time.perf_counter() + interval * k / clients
+        for i in range(requests):
+            if interval > 0:
+                await asyncio.sleep(max(0.0, start + i * interval - time.perf_counter()))
+            t0 = time.perf_counter()
+            try:
+                body = bodies[(k * requests + i) % len(bodies)]
+                status, content = await connections[k].post("/api/recognize", body)
+                ok = status == 200 and b'"decision":{' in content
+            except (OSError, ValueError, asyncio.IncompleteReadError):
+                connections[k].close()
+                ok = False
+            latencies.append(time.perf_counter() - t0)
+            errors += not ok
 
+    try:
         await asyncio.gather(*(worker(k) for k in range(clients)))
+    finally:
+        for c in connections:
+            c.close()
     return latencies, errors
 
 
@@ -225,13 +296,13 @@ def run(args: argparse.Namespace) -> int:
                 raise RuntimeError("the server did not start")
             time.sleep(0.3)
         if not args.skip_rest:
-            body = json.dumps(_trajectory(args.dataset)).encode()
+            bodies = _trajectories(args.dataset)
             runs = {"recognize": 0.0}
             if args.interval > 0:
                 runs["recognize_paced"] = args.interval
             for key, interval in runs.items():
                 t0 = time.perf_counter()
-                lat, errors = asyncio.run(_load(url, body, args.clients, args.requests, interval))
+                lat, errors = uvloop.run(_load(url, bodies, args.clients, args.requests, interval))
                 wall = time.perf_counter() - t0
                 ms = np.asarray(lat) * 1e3
                 out[key] = {

@@ -27,12 +27,18 @@ class AppState:
     workers: RecognitionWorkers | None = None
 
 
-def get_state(request: Request) -> AppState:
-    """FastAPI dependency: the application's state."""
+def app_state(request: Request) -> AppState:
+    """The application's state; 503 while the server is starting."""
     state = getattr(request.app.state, "clp", None)
     if state is None:
         raise HTTPException(503, "the server is starting")
     return state
+
+
+async def get_state(request: Request) -> AppState:
+    """FastAPI dependency: the application's state (async: FastAPI runs a plain
+    function dependency in its thread pool, a thread hop per request)."""
+    return app_state(request)
 
 
 def get_ws_state(websocket: WebSocket) -> AppState:

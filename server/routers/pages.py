@@ -19,7 +19,7 @@ import websockets
 from fastapi import APIRouter, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, RedirectResponse, Response
 
-from server.routers.deps import get_state, get_ws_state
+from server.routers.deps import app_state, get_ws_state
 
 router = APIRouter(tags=["pages"])
 
@@ -35,7 +35,7 @@ def _viser_page() -> tuple[bytes, bytes]:
 @router.get("/", include_in_schema=False)
 def index(request: Request) -> FileResponse:
     """The landing page."""
-    return FileResponse(get_state(request).settings.web_assets_dir / "index.html")
+    return FileResponse(app_state(request).settings.web_assets_dir / "index.html")
 
 
 @router.get("/viser", include_in_schema=False)
@@ -47,7 +47,7 @@ def viser_redirect() -> RedirectResponse:
 @router.get("/viser/", include_in_schema=False)
 def viser_page(request: Request) -> Response:
     """Viser's client page; it connects back to ``ws://<this host>/viser``."""
-    if get_state(request).scene is None:
+    if app_state(request).scene is None:
         return Response("the 3-D scene is disabled on this server", status_code=404)
     raw, packed = _viser_page()
     headers = {"Cache-Control": "no-cache"}

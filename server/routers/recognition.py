@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from server.routers.deps import State
 from server.schemas import RecognizeRequest, RecognizeResponse
-from server.workers import recognition_response
+from server.workers import handle_recognize
 
 router = APIRouter(prefix="/api", tags=["recognition"])
+
+_BODY = {
+    "required": True,
+    "content": {"application/json": {"schema": RecognizeRequest.model_json_schema()}},
+}
 
 
 @router.post(
@@ -18,24 +23,23 @@ router = APIRouter(prefix="/api", tags=["recognition"])
     response_model=RecognizeResponse,
     summary="Recognize the action in an observed wrist trajectory",
     responses={422: {"description": "Malformed trajectory (lengths, shapes, non-finite values)"}},
+    openapi_extra={"requestBody": _BODY},
 )
-async def recognize_trajectory(body: RecognizeRequest, state: State) -> Response:
+async def recognize_trajectory(request: Request, state: State) -> Response:
     """Feed the trajectory to the online recognizer sample by sample (causal, as in the game).
 
-    Returns the decision (if rs_top1 / rs_top2 ever exceeded Υ), the eight
-    recognition signals after every sample and the hypotheses' mental
-    simulations from the onset.
+    The body is a ``RecognizeRequest``. Returns the decision (if rs_top1 /
+    rs_top2 ever exceeded Υ), the eight recognition signals after every sample
+    and the hypotheses' mental simulations from the onset.
+
+    The body goes to a recognition worker process unparsed: it validates it
+    (a 422 names the field, as FastAPI's own validation would) and returns
+    the response's bytes.
     """
-    if len(body.t) > state.settings.max_request_samples:
-        raise HTTPException(
-            422, f"t has {len(body.t)} samples; at most {state.settings.max_request_samples}"
-        )
-    if state.model_set.dims != 3:
-        raise HTTPException(422, f"the models are {state.model_set.dims}-D; wrist samples are 3-D")
-    t, wrist, objects = body.arrays()
-    args = (t, wrist, objects, body.threshold, body.include_rollouts)
+    body = await request.body()
+    limit = state.settings.max_request_samples
     if state.workers is not None:
-        content = await state.workers.recognize(*args)
+        status, content = await state.workers.recognize(body)
     else:
-        content = await run_in_threadpool(recognition_response, state.model_set, *args)
-    return Response(content, media_type="application/json")
+        status, content = await run_in_threadpool(handle_recognize, state.model_set, body, limit)
+    return Response(content, status_code=status, media_type="application/json")

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import time
 
 import numpy as np
 import pytest
@@ -175,3 +178,73 @@ def test_recognize_in_worker_processes_gives_the_same_answer(make_client, recogn
     assert pooled_client.app.state.clp.workers is not None
     pooled = pooled_client.post("/api/recognize", json=body_of(recognized_right)).json()
     assert pooled == inline
+
+
+def test_recognize_in_worker_processes_rejects_bad_input_as_inline(make_client, recognized_right):
+    body = body_of(recognized_right)
+    body["wrist"][3] = [0.1, 0.2]
+    inline = make_client().post("/api/recognize", json=body)
+    pooled = make_client(recognize_workers=1).post("/api/recognize", json=body)
+    assert inline.status_code == pooled.status_code == 422
+    assert inline.json() == pooled.json()
+    assert pooled.json()["detail"][0]["loc"] == ["body", "wrist", 3]
+
+
+def test_recognize_workers_answer_concurrent_requests_in_order(make_client, paper_test):
+    from concurrent.futures import ThreadPoolExecutor
+
+    bodies = [body_of(rec, include_rollouts=False) for rec in paper_test[:6]]
+    inline = [make_client().post("/api/recognize", json=b).json() for b in bodies]
+    pooled_client = make_client(recognize_workers=2)
+    with ThreadPoolExecutor(6) as pool:
+        pooled = list(pool.map(lambda b: pooled_client.post("/api/recognize", json=b), bodies * 2))
+    assert [r.status_code for r in pooled] == [200] * 12
+    assert [r.json() for r in pooled] == inline * 2
+
+
+def _wait_for_workers(workers, count: int) -> None:
+    deadline = time.monotonic() + 120
+    while len(workers._ready) < count:
+        assert time.monotonic() < deadline, "the recognition worker was not replaced"
+        time.sleep(0.1)
+
+
+def _long_body(rec, reps: int = 150) -> dict:
+    """The recording over and over (50 000 samples or so): 0.1 s or more of work."""
+    dur = rec.t[-1] - rec.t[0] + 0.01
+    body = body_of(rec, include_rollouts=False)
+    body["t"] = [float(t + k * dur) for k in range(reps) for t in rec.t]
+    body["wrist"] = body["wrist"] * reps
+    return body
+
+
+def test_a_dead_recognition_worker_is_replaced(make_client, recognized_right):
+    from concurrent.futures import ThreadPoolExecutor
+
+    c = make_client(recognize_workers=1, max_request_samples=200_000)
+    workers = c.app.state.clp.workers
+    (worker,) = workers._ready
+    with ThreadPoolExecutor(1) as pool:
+        in_flight = pool.submit(c.post, "/api/recognize", json=_long_body(recognized_right))
+        deadline = time.monotonic() + 30
+        while not worker.pending and time.monotonic() < deadline:
+            time.sleep(0.005)
+        os.kill(worker.process.pid, signal.SIGKILL)
+        r = in_flight.result(timeout=60)
+    assert r.status_code == 503, r.text
+    assert "recognition worker stopped (exit code -9)" in r.json()["detail"]
+    # The next request waits for the replacement.
+    assert c.post("/api/recognize", json=body_of(recognized_right)).status_code == 200
+    (replacement,) = workers._ready
+    assert replacement is not worker and not worker.process.is_alive()
+
+
+def test_a_recognition_over_the_timeout_gets_504_and_a_new_worker(make_client, recognized_right):
+    c = make_client(recognize_workers=1, recognize_timeout_s=0.05, max_request_samples=200_000)
+    workers = c.app.state.clp.workers
+    (worker,) = workers._ready
+    long = _long_body(recognized_right)
+    r = c.post("/api/recognize", json=long)
+    assert r.status_code == 504 and "longer than 0.05 s" in r.json()["detail"]
+    _wait_for_workers(workers, 1)
+    assert workers._ready[0] is not worker and not worker.process.is_alive()
