@@ -155,6 +155,57 @@ def _median(values: Sequence[float]) -> float:
 
 
 @njit(cache=True)
+def _running_errors(
+    roll, ks, x_obs, weights, scale, rows, keep, errors, log_threshold
+):  # pragma: no cover - compiled
+    """Eq. 11's running sums over the accumulated samples, written into ``errors``.
+
+    Sample a (observed at x_obs[a], simulated step ks[a], weight weights[a])
+    adds weight · ‖x̂ − x‖ / scale to every hypothesis. The sums after sample
+    a go to row rows[a] of errors (n, n_hypotheses) if keep[a]; rows that get
+    nothing carry the previous row (zeros before the first).
+
+    Returns:
+        (running sums per sample (n_acc, n_hypotheses), the first sample at
+        which the two smallest differ by more than log Υ, or -1).
+    """
+    n_acc = len(ks)
+    n_hyp, d = roll.shape[1], roll.shape[2]
+    running = np.empty((n_acc, n_hyp))
+    total = np.zeros(n_hyp)
+    hit = -1
+    for a in range(n_acc):
+        best, second = np.inf, np.inf
+        for i in range(n_hyp):
+            sq = 0.0
+            for j in range(d):
+                e = roll[ks[a], i, j] - x_obs[a, j]
+                sq += e * e
+            total[i] += weights[a] * np.sqrt(sq) / scale
+            running[a, i] = total[i]
+            if total[i] < best:
+                best, second = total[i], best
+            elif total[i] < second:
+                second = total[i]
+        if hit < 0 and second - best > log_threshold:
+            hit = a
+        if keep[a]:
+            errors[rows[a]] = running[a]
+    # Carry the running errors over samples that add nothing.
+    filled = np.zeros(len(errors), dtype=np.bool_)
+    for a in range(n_acc):
+        if keep[a]:
+            filled[rows[a]] = True
+    last = -1
+    for row in range(len(errors)):
+        if filled[row]:
+            last = row
+        elif last >= 0:
+            errors[row] = errors[last]
+    return running, hit
+
+
+@njit(cache=True)
 def _sample_weights(ts):  # pragma: no cover - compiled
     """The weight of each sample in eq. 11's integral, as :meth:`OnlineRecognizer.feed` sets it.
 
@@ -319,22 +370,13 @@ class OnlineRecognizer:
             ks = np.minimum(np.rint((ts[acc] - ts[first]) / dt).astype(int), self._n_horizon)
             last_k = min(int(np.rint((t[-1] - ts[first]) / dt)), self._n_horizon)
             self._advance(max(int(ks.max()) if ks.size else 0, max(last_k, 0)))
-            roll = self._rollout[: self._n_rollout]
-            dist = np.linalg.norm(roll[ks] - xh[acc][:, None, :], axis=-1)
-            running = np.cumsum(weights[acc][:, None] * dist / self._scale, axis=0)
             # Replayed samples are only added at the onset sample j (as when fed one by one).
             rows = np.maximum(idx[acc], idx[j])
-            keep = acc >= j
-            errors[rows[keep]] = running[keep]
-            # Carry the running errors over samples that add nothing.
-            filled = np.zeros(n, dtype=bool)
-            filled[rows[keep]] = True
-            last = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
-            errors = np.where((last >= 0)[:, None], errors[np.maximum(last, 0)], 0.0)
-            srt = np.sort(running, axis=1)
-            hits = np.flatnonzero(srt[:, 1] - srt[:, 0] > np.log(self.config.threshold))
-            if hits.size:
-                r = int(hits[0])
+            running, r = _running_errors(
+                self._rollout, ks, xh[acc], weights[acc], self._scale,
+                rows, acc >= j, errors, np.log(self.config.threshold),
+            )  # fmt: skip
+            if r >= 0:
                 best = decide(running[r], self.config.threshold)
                 assert best is not None
                 h = self.hypotheses[best]

@@ -8,8 +8,9 @@ generator does not share the server's interpreter), then
    from ``--clients`` concurrent clients on their own keep-alive connections,
    each sending ``--requests`` requests back to back (a saturating closed
    loop), then paced (each client starting one every ``--interval`` s):
-   latency percentiles and errors, where a 200 without a decision counts as
-   one too (targets: p50 ≤ 30 ms, p99 ≤ 100 ms, no errors);
+   latency percentiles, errors (anything but a 200 with a recognition result)
+   and how many requests were decided (targets: p50 ≤ 30 ms, p99 ≤ 100 ms,
+   no errors);
 2. one browser game: a viewer connected through the app's ``/viser`` proxy
    (a WebSocket client that reads every scene message), replaying test
    recordings back to back for ``--seconds``: the share of late ticks of its
@@ -134,23 +135,24 @@ class _Connection:
 
 async def _load(
     url: str, bodies: list[bytes], clients: int, requests: int, interval: float = 0.0
-) -> tuple[list[float], int]:
-    """Latencies of ``clients`` concurrent clients sending ``requests`` each.
+) -> tuple[list[float], int, int]:
+    """Latencies, errors and decided responses of ``clients`` concurrent clients
+    sending ``requests`` each.
 
     Each client has its own keep-alive connection. ``interval`` 0: back to back
     (a saturating, closed loop); otherwise each client starts a request every
     ``interval`` s (staggered), as players submitting a 2-s movement each would.
-    A response counts as an error unless it is 200 with a decision in it.
+    A response counts as an error unless it is a 200 with a recognition result.
     """
     latencies: list[float] = []
-    errors = 0
+    errors = decided = 0
     address = httpx.URL(url)
     connections = [_Connection(address.host, address.port or 80) for _ in range(clients)]
     for c in connections:  # connect and warm up
         await c.post("/api/recognize", bodies[0])
 
     async def worker(k: int) -> None:
-        nonlocal errors
+        nonlocal errors, decided
         start = time.perf_counter() + interval * k / clients
         for i in range(requests):
             if interval > 0:
@@ -159,7 +161,8 @@ async def _load(
             try:
                 body = bodies[(k * requests + i) % len(bodies)]
                 status, content = await connections[k].post("/api/recognize", body)
-                ok = status == 200 and b'"decision":{' in content
+                ok = status == 200 and content.startswith(b'{"labels":')
+                decided += ok and b'"decision":{' in content
             except (OSError, ValueError, asyncio.IncompleteReadError):
                 connections[k].close()
                 ok = False
@@ -171,7 +174,7 @@ async def _load(
     finally:
         for c in connections:
             c.close()
-    return latencies, errors
+    return latencies, errors, decided
 
 
 def _camera_message() -> bytes:
@@ -302,7 +305,8 @@ def run(args: argparse.Namespace) -> int:
                 runs["recognize_paced"] = args.interval
             for key, interval in runs.items():
                 t0 = time.perf_counter()
-                lat, errors = uvloop.run(_load(url, bodies, args.clients, args.requests, interval))
+                load = _load(url, bodies, args.clients, args.requests, interval)
+                lat, errors, decided = uvloop.run(load)
                 wall = time.perf_counter() - t0
                 ms = np.asarray(lat) * 1e3
                 out[key] = {
@@ -311,6 +315,7 @@ def run(args: argparse.Namespace) -> int:
                     "requests": int(ms.size),
                     "samples_per_request": 200,
                     "errors": errors,
+                    "decided": decided,
                     "p50_ms": round(float(np.percentile(ms, 50)), 1),
                     "p90_ms": round(float(np.percentile(ms, 90)), 1),
                     "p99_ms": round(float(np.percentile(ms, 99)), 1),
@@ -341,6 +346,7 @@ def run(args: argparse.Namespace) -> int:
             f"POST /api/recognize (2-s trajectory), {r['clients']} concurrent clients {how}, "
             f"{r['requests']} requests: p50 {r['p50_ms']} ms, p90 {r['p90_ms']} ms, "
             f"p99 {r['p99_ms']} ms, max {r['max_ms']} ms, {r['errors']} errors, "
+            f"{r['decided']} decided, "
             f"{r['throughput_rps']} req/s (targets p50 ≤ 30 ms, p99 ≤ 100 ms)"
         )
     if "game_loop" in out:
