@@ -8,6 +8,7 @@ per resource; the OpenAPI docs are at ``/docs``.
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 from collections.abc import AsyncIterator
@@ -88,9 +89,15 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         # default) lets a waking loop take the interpreter from the scene pusher.
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(switch_interval, 0.001))
+        # Models, kernels, MuJoCo and viser leave hundreds of thousands of
+        # long-lived objects; a full collection over them takes ~0.1 s, a
+        # pause in every game loop. Frozen, the collector skips them.
+        gc.collect()
+        gc.freeze()
         try:
             yield
         finally:
+            gc.unfreeze()
             sys.setswitchinterval(switch_interval)
             manager.close_all()
             if state.scene is not None:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import gc
 import logging
 import multiprocessing
 import shutil
@@ -154,6 +155,10 @@ def _worker_main(sock: socket.socket, models_dir: str, max_samples: int) -> None
 
     model_set = load_model_set(models_dir)
     warm_up(model_set)
+    # The compiled kernels leave a large heap of long-lived objects; frozen,
+    # the collector's full passes skip them instead of pausing requests.
+    gc.collect()
+    gc.freeze()
     sock.sendall(_REPLY.pack(0, 0))
     while True:
         head = _recv_exactly(sock, _LENGTH.size)
