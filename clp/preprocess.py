@@ -120,6 +120,8 @@ def smooth_velocity(t: Array, x: Array, config: SmoothingConfig) -> Array:
     t = np.asarray(t, dtype=float)
     x = fill_gaps(t, np.asarray(x, dtype=float))
     n = len(t)
+    if n < 2:
+        raise ValueError(f"a trajectory of {n} samples has no velocity")
     dt = _median_interval(t)
     half = max(round(config.window_s / dt / 2), (config.order + 2) // 2)
     if n < 2 * half + 1:

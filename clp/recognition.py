@@ -187,10 +187,13 @@ def _running_errors(
                 best, second = total[i], best
             elif total[i] < second:
                 second = total[i]
-        if hit < 0 and second - best > log_threshold:
+        # (With NaN sums, as np.sort puts NaN last: no decision on fewer than two numbers.)
+        if hit < 0 and second < np.inf and second - best > log_threshold:
             hit = a
         if keep[a]:
             errors[rows[a]] = running[a]
+    if n_hyp < 2 and n_acc:  # as decide(): a single hypothesis is decided at once
+        hit = 0
     # Carry the running errors over samples that add nothing.
     filled = np.zeros(len(errors), dtype=np.bool_)
     for a in range(n_acc):

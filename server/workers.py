@@ -26,6 +26,7 @@ import gc
 import logging
 import multiprocessing
 import shutil
+import signal
 import socket
 import struct
 import tempfile
@@ -129,12 +130,10 @@ def handle_recognize(model_set: ModelSet, body: bytes, max_samples: int) -> tupl
     if model_set.dims != 3:
         return 422, _error(f"the models are {model_set.dims}-D; wrist samples are 3-D")
     t, wrist, objects = request.arrays()
-    try:
-        content = recognition_response(
-            model_set, t, wrist, objects, request.threshold, request.include_rollouts
-        )
-    except ValueError as e:  # e.g. an object name the recognizer cannot use
-        return 422, _error(str(e))
+    # Past validation an exception is the server's fault: the caller makes it a 500.
+    content = recognition_response(
+        model_set, t, wrist, objects, request.threshold, request.include_rollouts
+    )
     return 200, content
 
 
@@ -150,7 +149,15 @@ def _recv_exactly(sock: socket.socket, n: int) -> bytes | None:
 
 
 def _worker_main(sock: socket.socket, models_dir: str, max_samples: int) -> None:
-    """A worker process: load the model set, say ready, then answer requests until EOF."""
+    """A worker process: load the model set, say ready, then answer requests until EOF.
+
+    It ignores SIGINT and SIGTERM: a Ctrl-C or a service stop signals the
+    whole process group, and the server stops its workers itself (it closes
+    their sockets); a worker whose server is gone sees the end of its socket
+    and exits.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     from clp.model_io import load_model_set
 
     model_set = load_model_set(models_dir)
@@ -187,37 +194,57 @@ class _Worker:
     ) -> None:
         self.process, self.sock, self.reader, self.writer = process, sock, reader, writer
         self.pending: collections.deque[asyncio.Future[tuple[int, bytes]]] = collections.deque()
+        self.busy_since = 0.0
+        """Loop time at which the worker started on the oldest pending request."""
         self.replies: asyncio.Task[None] | None = None
+
+    def send(self, body: bytes) -> asyncio.Future[tuple[int, bytes]]:
+        """Queue a request; the future gets (status, content) when the worker replies."""
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[tuple[int, bytes]] = loop.create_future()
+        if not self.pending:
+            self.busy_since = loop.time()
+        self.pending.append(future)
+        self.writer.write(_LENGTH.pack(len(body)) + body)
+        return future
+
+    def stuck_on(self, future: asyncio.Future[tuple[int, bytes]], seconds: float) -> bool:
+        """Whether the worker has been working on this request for ``seconds`` or more."""
+        started = self.busy_since
+        return (
+            bool(self.pending)
+            and self.pending[0] is future
+            and (asyncio.get_running_loop().time() - started >= seconds)
+        )
 
     async def read_replies(self) -> None:
         """Hand each reply to the oldest waiting request, until the worker's end closes."""
+        loop = asyncio.get_running_loop()
         while True:
             head = await self.reader.readexactly(_REPLY.size)
             status, length = _REPLY.unpack(head)
             content = await self.reader.readexactly(length)
             future = self.pending.popleft()
+            self.busy_since = loop.time()
             if not future.done():  # a request whose client went away is dropped
                 future.set_result((status, content))
 
     def fail(self, error: BaseException) -> None:
+        """Give every request still waiting for this worker the error."""
         while self.pending:
             future = self.pending.popleft()
             if not future.done():
                 future.set_exception(error)
 
-    def stop(self) -> None:
+    def hang_up(self) -> None:
+        """Close our end of the socket now (the worker sees the end and exits)."""
         if self.replies is not None:
             self.replies.cancel()
         # The transport closes its socket on a later loop iteration; shut it down
-        # now so that the worker sees the end at once and exits.
+        # now so that the worker sees the end at once.
         with contextlib.suppress(OSError):
             self.sock.shutdown(socket.SHUT_RDWR)
         self.writer.close()
-        self.process.join(5)
-        if self.process.is_alive():
-            self.process.kill()
-            self.process.join(5)
-        self.fail(ConnectionError("the recognition worker was stopped"))
 
 
 class RecognitionWorkers:
@@ -226,12 +253,16 @@ class RecognitionWorkers:
     Requests are pipelined: each worker is sent up to ``depth`` requests
     ahead, so it never waits for the server process to be scheduled between
     two of them; a request goes to the worker with the fewest outstanding.
+    A worker that dies fails the requests it had (503) and is replaced,
+    retrying with a growing delay if it cannot be; requests wait for a
+    replacement up to their deadline.
 
     Args:
         models_dir: a stored model set the workers load.
         workers: number of processes.
         max_samples: longest trajectory accepted (``Settings.max_request_samples``).
-        timeout_s: a request that takes longer gets a 504 and its worker is replaced.
+        timeout_s: each request's deadline (504 after it); a worker that has
+            been on one request that long is killed and replaced.
         depth: requests outstanding per worker.
     """
 
@@ -255,8 +286,8 @@ class RecognitionWorkers:
         self._slots = asyncio.Semaphore(workers * depth)
         self._ready: list[_Worker] = []
         self._available = asyncio.Event()
-        self._all: set[_Worker] = set()
-        self._respawning: set[asyncio.Task[None]] = set()
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._replacing = 0
         self._closed = False
 
     @classmethod
@@ -281,12 +312,18 @@ class RecognitionWorkers:
             models_dir = save_model_set(model_set, tmp / "models")
         pool = cls(models_dir, workers, max_samples, timeout_s)
         pool._tmp = tmp
+        spawns: list[asyncio.Task[_Worker]] = []
         try:
-            for worker in await asyncio.gather(*(pool._spawn() for _ in range(workers))):
-                pool._add(worker)
+            async with asyncio.TaskGroup() as group:  # one failing stops the others
+                spawns.extend(group.create_task(pool._spawn()) for _ in range(workers))
         except BaseException:
+            for spawn in spawns:  # those that did start, for close() to stop
+                if spawn.done() and not spawn.cancelled() and spawn.exception() is None:
+                    pool._add(spawn.result())
             pool.close()
             raise
+        for spawn in spawns:
+            pool._add(spawn.result())
         logger.info("%d recognition workers ready (models %s)", workers, models_dir)
         return pool
 
@@ -298,27 +335,44 @@ class RecognitionWorkers:
             name="clp-recognize",
             daemon=True,
         )
-        process.start()
-        theirs.close()
-        reader, writer = await asyncio.open_connection(sock=ours, limit=1 << 20)
-        worker = _Worker(process, ours, reader, writer)
-        self._all.add(worker)
         try:
-            await asyncio.wait_for(reader.readexactly(_REPLY.size), timeout=300)
-        except (asyncio.IncompleteReadError, TimeoutError) as e:
-            self._discard(worker)
-            raise RuntimeError(
-                f"a recognition worker did not start (exit code {process.exitcode})"
-            ) from e
-        worker.replies = asyncio.get_running_loop().create_task(self._serve(worker))
+            process.start()
+        finally:
+            theirs.close()
+        try:
+            reader, writer = await asyncio.open_connection(sock=ours, limit=1 << 20)
+            try:
+                await asyncio.wait_for(reader.readexactly(_REPLY.size), timeout=300)
+            except BaseException:
+                writer.close()
+                raise
+        except BaseException as e:
+            ours.close()
+            process.kill()
+            await asyncio.to_thread(process.join, 5)
+            if isinstance(e, Exception):
+                raise RuntimeError(
+                    f"a recognition worker did not start (exit code {process.exitcode})"
+                ) from e
+            raise
+        worker = _Worker(process, ours, reader, writer)
+        worker.replies = self._task(self._serve(worker))
         return worker
+
+    def _task(self, coroutine: Any) -> asyncio.Task[None]:
+        task = asyncio.get_running_loop().create_task(coroutine)
+        self._tasks.add(task)  # keep a reference until it finishes
+        task.add_done_callback(self._tasks.discard)
+        return task
 
     async def _serve(self, worker: _Worker) -> None:
         """Read the worker's replies; when it dies, fail what it had and replace it."""
         try:
             await worker.read_replies()
         except (OSError, asyncio.IncompleteReadError):
-            worker.process.join(1)
+            if self._closed:
+                return
+            await asyncio.to_thread(worker.process.join, 5)
             code = worker.process.exitcode
             worker.fail(ConnectionError(f"the recognition worker stopped (exit code {code})"))
             logger.warning("a recognition worker stopped (exit code %s): replacing it", code)
@@ -328,72 +382,84 @@ class RecognitionWorkers:
         self._ready.append(worker)
         self._available.set()
 
+    def _replace(self, worker: _Worker) -> None:
+        """Take the worker out, kill it (reaped off the loop) and start a replacement."""
+        if worker not in self._ready:
+            return  # already replaced
+        self._ready.remove(worker)
+        if not self._ready:
+            self._available.clear()
+        worker.hang_up()
+        with contextlib.suppress(OSError):
+            worker.process.kill()
+        self._task(asyncio.to_thread(worker.process.join, 5))
+        worker.fail(ConnectionError("the recognition worker was stopped"))
+        if not self._closed:
+            self._replacing += 1  # now: a request arriving next waits for it
+            self._task(self._respawn())
+
+    async def _respawn(self) -> None:
+        try:
+            delay = 0.5
+            while not self._closed:
+                try:
+                    self._add(await self._spawn())
+                    return
+                except Exception:
+                    logger.exception("could not start a recognition worker; retry in %g s", delay)
+                    await asyncio.sleep(delay)
+                    delay = min(2 * delay, 30.0)
+        finally:
+            self._replacing -= 1
+
     async def recognize(self, body: bytes) -> tuple[int, bytes]:
         """Status and JSON bytes of ``POST /api/recognize`` for this raw body."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.timeout_s
+        late = 504, _error(f"recognition took longer than {self.timeout_s:g} s")
         if self._closed:
             return 503, _error("the server is shutting down")
         try:
             await asyncio.wait_for(self._slots.acquire(), self.timeout_s)
         except TimeoutError:
-            return 504, _error(f"no recognition worker was free within {self.timeout_s:g} s")
+            return late
         try:
-            if not self._ready:  # one is being replaced: wait for it
-                try:
-                    await asyncio.wait_for(self._available.wait(), self.timeout_s)
-                except TimeoutError:
+            while not self._ready:  # one is being replaced: wait for it
+                if not self._replacing:
                     return 503, _error("no recognition worker is running (see the server log)")
+                try:
+                    await asyncio.wait_for(self._available.wait(), deadline - loop.time())
+                except TimeoutError:
+                    return late
             worker = min(self._ready, key=lambda w: len(w.pending))
-            future: asyncio.Future[tuple[int, bytes]] = asyncio.get_running_loop().create_future()
-            worker.pending.append(future)
-            worker.writer.write(_LENGTH.pack(len(body)) + body)
+            future = worker.send(body)
             try:
                 # On a timeout or a cancelled request the future is cancelled and
                 # the worker's reply, when it comes, dropped.
-                return await asyncio.wait_for(future, self.timeout_s)
+                return await asyncio.wait_for(future, max(deadline - loop.time(), 0.0))
             except TimeoutError:
-                self._replace(worker)
-                return 504, _error(f"recognition took longer than {self.timeout_s:g} s")
+                if worker.stuck_on(future, self.timeout_s):
+                    self._replace(worker)
+                return late
             except OSError as e:  # the worker died with this request (see _serve)
                 return 503, _error(f"{e}; retry")
         finally:
             self._slots.release()
 
-    def _discard(self, worker: _Worker) -> None:
-        self._all.discard(worker)
-        if worker in self._ready:
-            self._ready.remove(worker)
-            if not self._ready:
-                self._available.clear()
-        with contextlib.suppress(OSError):
-            worker.process.kill()
-        worker.stop()
-
-    def _replace(self, worker: _Worker) -> None:
-        if worker not in self._all:
-            return  # already replaced (another of its requests failed first)
-        self._discard(worker)
-        if self._closed:
-            return
-
-        async def respawn() -> None:
-            try:
-                self._add(await self._spawn())
-            except RuntimeError:
-                logger.exception("could not replace a recognition worker")
-
-        task = asyncio.get_running_loop().create_task(respawn())
-        self._respawning.add(task)  # keep a reference until it finishes
-        task.add_done_callback(self._respawning.discard)
-
     def close(self) -> None:
         """Stop the workers (and remove a temporary model copy)."""
         self._closed = True
-        for task in list(self._respawning):
+        for task in list(self._tasks):
             task.cancel()
-        for worker in list(self._all):
-            worker.stop()
-        self._all.clear()
-        self._ready.clear()
+        workers, self._ready = self._ready, []
         self._available.clear()
+        for worker in workers:
+            worker.hang_up()  # each sees the end of its socket and exits
+        for worker in workers:
+            worker.process.join(5)
+            if worker.process.is_alive():
+                worker.process.kill()
+                worker.process.join(5)
+            worker.fail(ConnectionError("the recognition workers were stopped"))
         if self._tmp is not None:
             shutil.rmtree(self._tmp, ignore_errors=True)

@@ -95,3 +95,8 @@ def test_movement_segment_and_threshold():
     cfg = SmoothingConfig()
     assert speed_threshold(np.array([1.0, 1.2]), cfg) == 0.05
     assert speed_threshold(np.array([0.1, 0.1]), cfg) == pytest.approx(0.005)
+
+
+def test_compiled_velocity_of_a_single_sample_is_refused():
+    with pytest.raises(ValueError, match="1 samples has no velocity"):
+        smooth_velocity(np.zeros(1), np.zeros((1, 3)), SmoothingConfig())

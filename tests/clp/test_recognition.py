@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -207,3 +209,20 @@ def test_batch_path_equals_feeding_sample_by_sample(small_dataset, small_model_s
             assert batch.decision.t == online.decision.t
         assert batch.onset_time == online.onset_time
         assert_close(batch.rollouts, online.simulate_until(float(rec.t[-1])))
+
+
+def test_a_single_hypothesis_is_decided_at_once_in_both_paths(small_dataset, small_model_set):
+    ms = dataclasses.replace(
+        small_model_set,
+        actions=small_model_set.actions[:1],
+        models={a: small_model_set.models[a] for a in small_model_set.actions[:1]},
+    )
+    rec = small_dataset.test()[0]
+    objs = dict(list(objects_of(rec, ms).items())[:1])
+    batch = recognize(ms, rec.t, rec.wrist, objs)
+    online = OnlineRecognizer(ms, objs)
+    for t, x in zip(rec.t, rec.wrist, strict=True):
+        online.feed(t, x)
+    assert batch.decision is not None and online.decision is not None
+    assert batch.decision.t == online.decision.t
+    assert batch.decision.t == pytest.approx(batch.onset_time, abs=0.2)

@@ -248,3 +248,13 @@ def test_a_recognition_over_the_timeout_gets_504_and_a_new_worker(make_client, r
     assert r.status_code == 504 and "longer than 0.05 s" in r.json()["detail"]
     _wait_for_workers(workers, 1)
     assert workers._ready[0] is not worker and not worker.process.is_alive()
+
+
+def test_recognition_workers_ignore_a_ctrl_c_of_the_process_group(make_client, recognized_right):
+    c = make_client(recognize_workers=1)
+    (worker,) = c.app.state.clp.workers._ready
+    os.kill(worker.process.pid, signal.SIGINT)
+    time.sleep(0.3)
+    assert worker.process.is_alive()
+    assert c.post("/api/recognize", json=body_of(recognized_right)).status_code == 200
+    assert c.app.state.clp.workers._ready == [worker]
