@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -133,11 +134,39 @@ class _Connection:
             self.writer = None
 
 
+def _cpu_seconds(pid: int) -> dict[str, float]:
+    """CPU time (user + system, s) of process ``pid``, of its child processes
+    together, and of this process."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def stat(p: int) -> tuple[int, float]:
+        fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        return int(fields[1]), (int(fields[11]) + int(fields[12])) / tick
+
+    children = 0.0
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent, cpu = stat(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                continue  # gone meanwhile
+            children += cpu if parent == pid else 0.0
+    own = os.times()
+    return {"server": stat(pid)[1], "workers": children, "client": own.user + own.system}
+
+
 async def _load(
-    url: str, bodies: list[bytes], clients: int, requests: int, interval: float = 0.0
-) -> tuple[list[float], int, int]:
+    url: str,
+    bodies: list[bytes],
+    clients: int,
+    requests: int,
+    interval: float = 0.0,
+    server_pid: int | None = None,
+) -> dict[str, Any]:
     """Latencies, errors and decided responses of ``clients`` concurrent clients
-    sending ``requests`` each.
+    sending ``requests`` each; the wall time and, given ``server_pid`` (Linux),
+    the CPU time of the server process, its children (the recognition workers)
+    and this load generator, all over the measured requests only.
 
     Each client has its own keep-alive connection. ``interval`` 0: back to back
     (a saturating, closed loop); otherwise each client starts a request every
@@ -150,6 +179,8 @@ async def _load(
     connections = [_Connection(address.host, address.port or 80) for _ in range(clients)]
     for c in connections:  # connect and warm up
         await c.post("/api/recognize", bodies[0])
+    cpu0 = _cpu_seconds(server_pid) if server_pid else {}
+    t0 = time.perf_counter()
 
     async def worker(k: int) -> None:
         nonlocal errors, decided
@@ -171,10 +202,18 @@ async def _load(
 
     try:
         await asyncio.gather(*(worker(k) for k in range(clients)))
+        wall = time.perf_counter() - t0
+        cpu1 = _cpu_seconds(server_pid) if server_pid else {}
     finally:
         for c in connections:
             c.close()
-    return latencies, errors, decided
+    return {
+        "latencies": latencies,
+        "errors": errors,
+        "decided": decided,
+        "wall": wall,
+        "cpu": {k: cpu1[k] - cpu0[k] for k in cpu0},
+    }
 
 
 def _camera_message() -> bytes:
@@ -304,23 +343,24 @@ def run(args: argparse.Namespace) -> int:
             if args.interval > 0:
                 runs["recognize_paced"] = args.interval
             for key, interval in runs.items():
-                t0 = time.perf_counter()
-                load = _load(url, bodies, args.clients, args.requests, interval)
-                lat, errors, decided = uvloop.run(load)
-                wall = time.perf_counter() - t0
-                ms = np.asarray(lat) * 1e3
+                load = _load(url, bodies, args.clients, args.requests, interval, server.pid)
+                run_ = uvloop.run(load)
+                ms = np.asarray(run_["latencies"]) * 1e3
                 out[key] = {
                     "clients": args.clients,
                     "interval_s": interval,
                     "requests": int(ms.size),
                     "samples_per_request": 200,
-                    "errors": errors,
-                    "decided": decided,
+                    "errors": run_["errors"],
+                    "decided": run_["decided"],
                     "p50_ms": round(float(np.percentile(ms, 50)), 1),
                     "p90_ms": round(float(np.percentile(ms, 90)), 1),
                     "p99_ms": round(float(np.percentile(ms, 99)), 1),
                     "max_ms": round(float(ms.max()), 1),
-                    "throughput_rps": round(ms.size / wall, 1),
+                    "throughput_rps": round(ms.size / run_["wall"], 1),
+                    "cpu_ms_per_request": {
+                        k: round(1e3 * v / ms.size, 2) for k, v in run_["cpu"].items()
+                    },
                 }
         if not args.skip_loop:
             out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
@@ -349,6 +389,12 @@ def run(args: argparse.Namespace) -> int:
             f"{r['decided']} decided, "
             f"{r['throughput_rps']} req/s (targets p50 ≤ 30 ms, p99 ≤ 100 ms)"
         )
+        cpu = r["cpu_ms_per_request"]
+        if cpu:
+            print(
+                f"  CPU per request: server process {cpu['server']} ms, recognition workers "
+                f"{cpu['workers']} ms, load generator {cpu['client']} ms"
+            )
     if "game_loop" in out:
         g = out["game_loop"]
         print(
