@@ -106,8 +106,30 @@ def smooth_derivatives(t: Array, x: Array, config: SmoothingConfig) -> tuple[Arr
     Returns:
         (x, ẋ, ẍ), each shape (n, d).
     """
-    x_s, v_s, a_s = _savitzky_golay(t, x, config, (0, 1, 2))
-    return x_s, v_s, a_s
+    t = np.asarray(t, dtype=float)
+    x = fill_gaps(t, np.asarray(x, dtype=float))
+    n = len(t)
+    dt = float(np.median(np.diff(t)))
+    half = max(round(config.window_s / dt / 2), (config.order + 2) // 2)
+    window = 2 * half + 1
+    if n < window:
+        raise ValueError(f"trajectory of {n} samples is shorter than the {window}-sample window")
+    # np.correlate-style sliding dot product via stride tricks, all columns at once.
+    windows = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (n-w+1, d, w)
+    # Edges: fit the polynomial to the first/last full window, evaluate inside it.
+    edges = []
+    for lo, idx in ((0, np.arange(half)), (n - window, np.arange(n - half, n))):
+        seg_t = t[lo : lo + window] - t[lo + half]
+        coef = np.polynomial.polynomial.polyfit(seg_t, x[lo : lo + window], config.order)
+        edges.append((idx, t[idx] - t[lo + half], coef))
+    outputs = []
+    for deriv in range(3):
+        out = np.empty_like(x)
+        out[half : n - half] = windows @ _savgol_coeffs(window, config.order, deriv, dt)
+        for idx, taus, coef in edges:
+            out[idx] = _poly_derivative_at(coef, taus, deriv).T
+        outputs.append(out)
+    return outputs[0], outputs[1], outputs[2]
 
 
 def smooth_velocity(t: Array, x: Array, config: SmoothingConfig) -> Array:
@@ -169,35 +191,6 @@ def _sg_velocity(t, x, half, order, coeffs):  # pragma: no cover - compiled
                     power *= u
                 out[i, j] = s / scale
     return out
-
-
-def _savitzky_golay(
-    t: Array, x: Array, config: SmoothingConfig, derivs: tuple[int, ...]
-) -> list[Array]:
-    t = np.asarray(t, dtype=float)
-    x = fill_gaps(t, np.asarray(x, dtype=float))
-    n = len(t)
-    dt = float(np.median(np.diff(t)))
-    half = max(round(config.window_s / dt / 2), (config.order + 2) // 2)
-    window = 2 * half + 1
-    if n < window:
-        raise ValueError(f"trajectory of {n} samples is shorter than the {window}-sample window")
-    # np.correlate-style sliding dot product via stride tricks, all columns at once.
-    windows = np.lib.stride_tricks.sliding_window_view(x, window, axis=0)  # (n-w+1, d, w)
-    # Edges: fit the polynomial to the first/last full window, evaluate inside it.
-    edges = []
-    for lo, idx in ((0, np.arange(half)), (n - window, np.arange(n - half, n))):
-        seg_t = t[lo : lo + window] - t[lo + half]
-        coef = np.polynomial.polynomial.polyfit(seg_t, x[lo : lo + window], config.order)
-        edges.append((idx, t[idx] - t[lo + half], coef))
-    outputs = []
-    for deriv in derivs:
-        out = np.empty_like(x)
-        out[half : n - half] = windows @ _savgol_coeffs(window, config.order, deriv, dt)
-        for idx, taus, coef in edges:
-            out[idx] = _poly_derivative_at(coef, taus, deriv).T
-        outputs.append(out)
-    return outputs
 
 
 @functools.lru_cache(maxsize=256)
