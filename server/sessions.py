@@ -547,7 +547,8 @@ class SessionManager:
                     f"the server is full: {len(self._sessions)} of "
                     f"{self.settings.max_sessions} games are in progress; try again later"
                 )
-            session_id = secrets.token_hex(6)
+            # 128 random bits: the id is the only key to a session (never listed).
+            session_id = secrets.token_urlsafe(16)
             # Reserve the slot before the (slower) robot construction.
             self._sessions[session_id] = None  # type: ignore[assignment]
         try:

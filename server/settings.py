@@ -53,15 +53,28 @@ class Settings:
     """Port asked of viser; it moves to the next free one if taken (0 = any)."""
     scene_hz: float = 30.0
     """Rate at which a session pushes its state to its viser client."""
-    max_request_samples: int = 20_000
-    """Longest trajectory accepted by ``POST /api/recognize`` (200 s at 100 Hz)."""
+    max_request_samples: int = 6_000
+    """Most samples in one trajectory (``POST /api/recognize``, a streamed
+    observation, an uploaded recording): 60 s at 100 Hz."""
+    max_trajectory_s: float = 60.0
+    """Longest time span of one trajectory, observation or uploaded recording (s)."""
+    max_body_bytes: int = 2 * 1024 * 1024
+    """Largest HTTP request body (413 above it) and WebSocket message (closed with 1009)."""
+    uploads_dir: Path = field(default_factory=lambda: REPO / "recordings" / "uploads")
+    """Where recordings uploaded through the page or ``POST /api/recordings`` are stored."""
+    max_upload_bytes: int = 1024 * 1024
+    """Largest uploaded recording file."""
+    max_uploads: int = 200
+    """Most recordings kept in ``uploads_dir`` (an upload beyond it is refused)."""
+    cors_origins: tuple[str, ...] = ()
+    """Origins allowed to call the API from other pages (none: CORS off)."""
     recognize_workers: int = 2
     """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
     recognize_timeout_s: float = 60.0
     """A recognition taking longer gets a 504, and its worker process is replaced."""
 
     def __post_init__(self) -> None:
-        for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir"):
+        for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir", "uploads_dir"):
             object.__setattr__(self, name, Path(getattr(self, name)))
         if set(self.objects) != {"LO", "RO"}:
             raise ValueError(f"objects must be LO and RO, got {sorted(self.objects)}")
@@ -85,6 +98,12 @@ class Settings:
             raise ValueError(f"recognize_timeout_s must be > 0, got {self.recognize_timeout_s}")
         if self.max_request_samples < 2:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
+        if not self.max_trajectory_s > 0:
+            raise ValueError(f"max_trajectory_s must be > 0, got {self.max_trajectory_s}")
+        for name in ("max_body_bytes", "max_upload_bytes", "max_uploads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        object.__setattr__(self, "cors_origins", tuple(self.cors_origins))
 
     @property
     def tick_s(self) -> float:
@@ -116,7 +135,9 @@ class Settings:
             kind = type(getattr(defaults, f.name))
             if kind is dict:
                 raise ValueError(f"{key} cannot be set from the environment")
-            if kind is bool:
+            if kind is tuple:
+                changes[f.name] = tuple(v.strip() for v in raw.split(",") if v.strip())
+            elif kind is bool:
                 changes[f.name] = raw.strip().lower() in ("1", "true", "yes", "on")
             elif issubclass(kind, Path):
                 changes[f.name] = Path(raw)
