@@ -2,8 +2,9 @@
 
 The lifespan loads the model set once, opens the session manager (and its
 reaper of idle sessions) and starts the viser scene; on shutdown it closes
-every session and stops viser. Routes live in ``server.routers``, one module
-per resource; the OpenAPI docs are at ``/docs``.
+every session and stops viser. Uploaded recordings are kept in
+``settings.uploads_dir`` (``server.uploads``). Routes live in
+``server.routers``, one module per resource; the OpenAPI docs are at ``/docs``.
 """
 
 from __future__ import annotations
@@ -16,15 +17,21 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from clp.learning import ModelSet
+from server import openapi
 from server.catalogue import Catalogue
+from server.middleware import BodyLimit
 from server.routers import models, pages, recognition, recordings, sessions
 from server.routers.deps import AppState
 from server.sessions import SessionManager
 from server.settings import Settings
+from server.uploads import UploadStore
 from server.workers import warm_up
 
 logger = logging.getLogger(__name__)
@@ -65,8 +72,15 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         logger.info("model set %r: actions %s", ms.dataset_name, ", ".join(ms.actions))
         warm_up(ms)
         manager = SessionManager(settings, ms)
-        catalogue = Catalogue(settings.recordings_dir)
-        state = AppState(settings, ms, manager, catalogue)
+        uploads = UploadStore(
+            settings.uploads_dir,
+            max_bytes=settings.max_upload_bytes,
+            max_rows=settings.max_request_samples,
+            max_duration_s=settings.max_trajectory_s,
+            max_files=settings.max_uploads,
+        )
+        catalogue = Catalogue(settings.recordings_dir, uploads)
+        state = AppState(settings, ms, manager, catalogue, uploads=uploads)
         if settings.scene:
             from server.scene import SceneServer
 
@@ -75,15 +89,11 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         if settings.recognize_workers > 0:
             from server.workers import RecognitionWorkers
 
-            stored = settings.models_dir if model_set is None else None
             state.workers = await RecognitionWorkers.start(
-                ms,
-                stored,
-                settings.recognize_workers,
-                settings.max_request_samples,
-                settings.recognize_timeout_s,
+                ms, settings.recognize_workers, state.limits, settings.recognize_timeout_s
             )
         manager.start_reaper()
+        openapi.install(app, ms.actions, ms.objects, settings.objects, settings.object_range_m)
         app.state.clp = state
         # The 100-Hz loops wake every 10 ms; a short GIL switch interval (5 ms by
         # default) lets a waking loop take the interpreter from the scene pusher.
@@ -122,6 +132,32 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             for e in exc.errors()
         ]
         return JSONResponse({"detail": errors}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail, headers = exc.detail, dict(exc.headers or {})
+        if exc.status_code == 400 and exc.__cause__ is not None:
+            # FastAPI says only "There was an error parsing the body".
+            detail = f"the body is not JSON: {type(exc.__cause__).__name__}: {exc.__cause__}"
+        if exc.status_code == 405:
+            # Starlette's Allow lists the methods of the first route on the path only.
+            allowed: set[str] = set()
+            for route in app.routes:
+                match, _ = route.matches(request.scope)
+                if match != Match.NONE:
+                    allowed |= set(getattr(route, "methods", None) or ())
+            allowed.discard("HEAD")
+            headers["Allow"] = ", ".join(sorted(allowed))
+        return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=headers)
+
+    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
+    if settings.cors_origins:  # off by default: only pages of this origin call the API
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["content-type"],
+        )
 
     for module in (pages, models, recognition, recordings, sessions):
         app.include_router(module.router)

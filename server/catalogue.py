@@ -1,8 +1,9 @@
-"""The recordings the game can replay: every data set under ``recordings/``.
+"""The recordings the game can replay: every data set under ``recordings/``, and uploads.
 
 Only the manifests are read up front (names and labels, documented in
 ``docs/recordings.md``); a recording's CSV is read when it is played, with
-:func:`clp.recordings.read_recording`.
+:func:`clp.recordings.read_recording`. Uploaded recordings live in a
+:class:`server.uploads.UploadStore`, listed under the data set ``uploads``.
 """
 
 from __future__ import annotations
@@ -11,10 +12,17 @@ import json
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from clp.recordings import MANIFEST, Recording, parse_recording, read_recording
 
+if TYPE_CHECKING:
+    from server.uploads import UploadStore
+
 logger = logging.getLogger(__name__)
+
+#: The data set name of uploaded recordings (keys ``uploads/<name>``).
+UPLOADS = "uploads"
 
 
 @dataclass(frozen=True)
@@ -26,11 +34,13 @@ class CatalogueEntry:
     name: str
     """The CSV's path in its data set without ``.csv`` (e.g. ``test/R_LO_03``)."""
     split: str
-    action: str
-    object: str
+    """``train`` or ``test``; ``upload`` for an uploaded recording."""
+    action: str | None
+    """None for an unlabelled upload."""
+    object: str | None
     path: Path
-    objects: tuple[str, ...]
-    """The data set's objects (the CSV's object columns)."""
+    objects: tuple[str, ...] | None
+    """The data set's objects (the CSV's object columns); None: the CSV's own."""
 
     @property
     def key(self) -> str:
@@ -38,8 +48,10 @@ class CatalogueEntry:
         return f"{self.dataset}/{self.name}"
 
     @property
-    def label(self) -> str:
-        """E.g. ``R(LO)``."""
+    def label(self) -> str | None:
+        """E.g. ``R(LO)``; None if unlabelled."""
+        if self.action is None or self.object is None:
+            return None
         return f"{self.action}({self.object})"
 
     def read(self) -> Recording:
@@ -50,10 +62,16 @@ class CatalogueEntry:
 
 
 class Catalogue:
-    """Every data set found under a folder (one level of nesting or the folder itself)."""
+    """Every data set found under a folder (one level of nesting or the folder itself).
 
-    def __init__(self, root: Path) -> None:
+    With an upload store, its recordings are listed too, after the data sets',
+    under the keys ``uploads/<name>``; they are read from the store on every
+    call, so an upload is replayable at once.
+    """
+
+    def __init__(self, root: Path, uploads: UploadStore | None = None) -> None:
         self.root = Path(root)
+        self.uploads = uploads
         self.entries: dict[str, CatalogueEntry] = {}
         manifests = [self.root / MANIFEST] if (self.root / MANIFEST).is_file() else []
         if self.root.is_dir():
@@ -81,19 +99,24 @@ class Catalogue:
             self.entries[e.key] = e
 
     def ordered(self) -> list[CatalogueEntry]:
-        """Test recordings first, then training ones, each in manifest order."""
+        """Test recordings first, then training ones, each in manifest order; then uploads."""
         es = list(self.entries.values())
-        return [e for e in es if e.split == "test"] + [e for e in es if e.split != "test"]
+        uploaded = [] if self.uploads is None else self.uploads.list()
+        return (
+            [e for e in es if e.split == "test"] + [e for e in es if e.split != "test"] + uploaded
+        )
 
     def get(self, key: str) -> CatalogueEntry:
         """The entry ``<dataset>/<name>``; ValueError if unknown."""
+        if self.uploads is not None and key.startswith(f"{UPLOADS}/"):
+            return self.uploads.get(key[len(UPLOADS) + 1 :])
         try:
             return self.entries[key]
         except KeyError:
             raise ValueError(f"unknown recording {key!r}") from None
 
     def __len__(self) -> int:
-        return len(self.entries)
+        return len(self.entries) + (0 if self.uploads is None else len(self.uploads))
 
 
 def parse_uploaded(content: bytes, filename: str) -> Recording:

@@ -161,7 +161,7 @@ class GameClient:
         if threshold is not None:
             body["threshold"] = threshold
         r = self.http.post("/api/sessions", json=body)
-        if r.status_code == 503:
+        if r.status_code in (429, 503):
             raise RuntimeError(r.json().get("detail", "the server is full"))
         r.raise_for_status()
         self.session_id: str = r.json()["id"]

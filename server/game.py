@@ -16,6 +16,12 @@ A *cycle* is one reach of the actor:
 The cycle's truth is the recording's label when there is one; for a dragged
 marker it is the hypothesis whose goal the hand came closest to.
 No math of the paper lives here: it is all in ``clp``.
+
+A *fault* of the simulation (:meth:`Robot.fault` after a tick, or an exception
+raised by the tick) resets the robot to rest, keeping its clock, and emits a
+``fault`` event. The recognizer's cycle is kept — recognition never reads the
+simulation — so a decided cycle closes at once, as if the counter action had
+ended there; the caller decides what repeated faults mean (``server.sessions``).
 """
 
 from __future__ import annotations
@@ -162,6 +168,20 @@ class Score:
 
 
 @dataclass(frozen=True)
+class SimulationFault:
+    """A simulation fault the game recovered from by resetting the robot."""
+
+    reason: str
+    """What was wrong, e.g. ``qvel not finite``."""
+    robot_t: float
+    """Simulation time (s) of the tick that failed."""
+    resets: int
+    """Resets of this game's simulation so far, this one included."""
+    error: Exception | None = None
+    """The exception the tick raised, if that was the fault."""
+
+
+@dataclass(frozen=True)
 class GameSnapshot:
     """Everything a viewer shows, at one instant (immutable; safe to hand to another thread)."""
 
@@ -223,6 +243,9 @@ class Game:
         self.score = Score()
         self.cycles: list[CycleResult] = []
         self.wrist: Array | None = None
+        self.sim_resets = 0
+        """Times the simulation was reset after a fault."""
+        self.last_fault: SimulationFault | None = None
         self._shown: tuple[Array, Array, Array, Decision | None] | None = None
         self._new_cycle("idle", None, None, False)
 
@@ -346,10 +369,22 @@ class Game:
         return events
 
     def step(self) -> list[Event]:
-        """One control tick of the robot, then the cycle's bookkeeping."""
+        """One control tick of the robot, then the cycle's bookkeeping.
+
+        On a simulation fault the robot is reset first and the events start with
+        ``{"type": "fault", "reason", "robot_t", "resets"}`` (see the module docstring).
+        """
         events: list[Event] = []
         robot_phase = self.robot.phase
-        self.robot.step()
+        t = self.robot.time
+        error: Exception | None = None
+        try:
+            self.robot.step()
+            reason = self.robot.fault()
+        except Exception as exc:  # the simulation's; recovered from, handed to the caller
+            error, reason = exc, f"the tick raised {type(exc).__name__}: {exc}"
+        if reason is not None:
+            events.append(self._recover(reason, t, error))
         if self.phase == "decided":
             self._track_reach()
             held = (
@@ -397,6 +432,17 @@ class Game:
         return self.phase == "waiting" and not self._times and self.robot.phase == "rest"
 
     # ---- internals ---------------------------------------------------------------
+
+    def _recover(self, reason: str, t: float, error: Exception | None) -> Event:
+        self.sim_resets += 1
+        self.last_fault = SimulationFault(reason, t, self.sim_resets, error)
+        self.robot.reset(time=t + self.robot.config.dt)
+        return {
+            "type": "fault",
+            "reason": reason,
+            "robot_t": t,
+            "resets": self.sim_resets,
+        }
 
     def _extend_simulation(self, t: float) -> None:
         cfg = self.config

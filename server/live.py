@@ -42,11 +42,9 @@ class LiveServer:
         self.app = create_app(self.settings, model_set)
         config = uvicorn.Config(
             self.app,
-            host=self.settings.host,
-            port=port,
             log_level="warning",
             lifespan="on",
-            ws="websockets-sansio",
+            **self.settings.uvicorn_options(),  # type: ignore[arg-type]
         )
         self.server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self.server.run, name="uvicorn", daemon=True)

@@ -39,10 +39,11 @@ from numpy.typing import NDArray
 from clp.evaluation import Condition
 from clp.recordings import Recording
 from server.actors import DragActor
-from server.catalogue import Catalogue, parse_uploaded
+from server.catalogue import Catalogue, CatalogueEntry
 from server.game import Event, GameSnapshot
 from server.sessions import Session, SessionManager, SessionsFull
 from server.settings import Settings
+from server.uploads import UPLOAD_SPLIT
 
 Array = NDArray[np.float64]
 
@@ -191,6 +192,11 @@ def cached_geometry(model: mujoco.MjModel) -> list[MeshPart]:
 # ---- one browser's view ----------------------------------------------------------
 
 
+def _option(entry: CatalogueEntry) -> str:
+    """The recording dropdown's text for an entry: its key, then its label if it has one."""
+    return entry.key if entry.label is None else f"{entry.key} · {entry.label}"
+
+
 class ClientView:
     """The scene and GUI of one viser client, bound to its game session."""
 
@@ -206,7 +212,6 @@ class ClientView:
         self.catalogue = catalogue
         self.settings = settings
         self._events: deque[Event] = deque(maxlen=1000)
-        self._uploads: dict[str, Recording] = {}
         self._drag: DragActor | None = None
         self._blinks = 0
         self._last_html: dict[str, str] = {}
@@ -352,18 +357,17 @@ class ClientView:
             )
 
     def _recording_options(self) -> tuple[str, ...]:
-        entries = [e for e in self.catalogue.ordered() if e.split == "test"]
-        if not entries:
-            entries = self.catalogue.ordered()
-        options = [f"{e.key} · {e.label}" for e in entries]
-        options += [f"upload/{name}" for name in self._uploads]
+        listed = self.catalogue.ordered()
+        uploaded = [e for e in listed if e.split == UPLOAD_SPLIT]
+        entries = [e for e in listed if e.split == "test"] or [
+            e for e in listed if e.split != UPLOAD_SPLIT
+        ]
+        options = [_option(e) for e in entries + uploaded]
         return tuple(options) or ("(no recordings found)",)
 
     # ---- callbacks (viser's threads) ---------------------------------------------
 
     def _recording_for(self, option: str) -> Recording:
-        if option.startswith("upload/"):
-            return self._uploads[option[len("upload/") :]]
         key = option.split(" · ")[0]
         return self.catalogue.get(key).read()
 
@@ -381,16 +385,21 @@ class ClientView:
 
     def _on_upload(self) -> None:
         f = self.upload.value
+        store = self.catalogue.uploads
         try:
-            rec = parse_uploaded(f.content, f.name)
+            if store is None:
+                raise ValueError("this server keeps no uploads")
+            entry = store.save(f.name, f.content)
         except ValueError as exc:
             self._message = f"Upload refused: {exc}"
             return
-        self._uploads[rec.name] = rec
-        options = self._recording_options()
-        self.recording.options = options
-        self.recording.value = f"upload/{rec.name}"  # type: ignore[misc]
-        self._message = f"Uploaded {f.name} ({rec.n_samples} samples); press Play."
+        except OSError as exc:
+            self._message = "Upload failed: the server could not store it."
+            logger.error("client %s: storing upload %r: %s", self.client.client_id, f.name, exc)
+            return
+        self.recording.options = self._recording_options()
+        self.recording.value = _option(entry)  # type: ignore[misc]
+        self._message = f"Uploaded {f.name} as {entry.key}; press Play."
 
     def _on_mode(self) -> None:
         dragging = self.mode.value == "Drag the marker"

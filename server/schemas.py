@@ -8,17 +8,106 @@ plain numpy arrays to ``clp``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    Strict,
+    StrictBool,
+    ValidationInfo,
+    field_validator,
+)
 
 Array = NDArray[np.float64]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+MAX_COORDINATE = 100.0
+"""Largest |x|, |y|, |z| accepted (m): the scene is a table top; beyond is a unit mistake."""
+MAX_TIME = 1e10
+"""Largest |t| accepted (s): Unix time stamps fit; beyond, 10 ms steps are lost to rounding."""
+
+
+def _integral(value: Any) -> Any:
+    # JSON Schema's integer includes 5.0; pydantic's strict int does not.
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+# Request fields are strict (true is not 1, "1" is not a number), as their schema says.
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+"""A finite JSON number."""
+Integer = Annotated[int, Strict(), BeforeValidator(_integral)]
+"""A JSON integer (5 or 5.0; not "5", not true)."""
+Finite = Number
+Coordinate = Annotated[Number, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
+Time = Annotated[Number, Field(ge=-MAX_TIME, le=MAX_TIME)]
+Vec3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
 """A position [x, y, z] in the scene frame (m): z up, x from the robot toward the actor."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the server accepts beyond a body's shape (``Settings`` and the model set).
+
+    Passed as the validation context (``model_validate_json(body, context={"limits": ...})``);
+    without it only the shape is checked.
+    """
+
+    max_samples: int
+    """Most samples in one trajectory."""
+    max_duration_s: float
+    """Longest time span of one trajectory (s)."""
+    objects: tuple[str, ...]
+    """Object names the models know."""
+    actions: tuple[str, ...]
+    """Actions the models know."""
+
+
+def _limits(info: ValidationInfo) -> Limits | None:
+    context = info.context
+    return context.get("limits") if isinstance(context, dict) else None
+
+
+def check_times(t: list[float], limits: Limits | None) -> None:
+    """t strictly increasing and within the limits; ValueError naming the problem."""
+    if limits is not None and len(t) > limits.max_samples:
+        raise ValueError(f"t has {len(t)} samples; at most {limits.max_samples}")
+    for i in range(1, len(t)):
+        if not t[i] > t[i - 1]:
+            raise ValueError(
+                f"t must be strictly increasing: t[{i}] = {t[i]} after t[{i - 1}] = {t[i - 1]}"
+            )
+    if limits is not None and t and t[-1] - t[0] > limits.max_duration_s:
+        raise ValueError(
+            f"the trajectory spans {t[-1] - t[0]:g} s; at most {limits.max_duration_s:g} s"
+        )
+
+
+def check_wrist(t: list[float] | None, wrist: list[Any]) -> None:
+    """One sample per time stamp, the marker seen at least once; ValueError."""
+    if t is not None and len(wrist) != len(t):
+        raise ValueError(
+            f"t has {len(t)} time stamps but wrist has {len(wrist)} samples; "
+            "they must match one to one"
+        )
+    if all(w is None for w in wrist):
+        raise ValueError("wrist is never seen (every sample is null)")
+
+
+def check_object_names(names: Any, limits: Limits | None) -> None:
+    """Every name is an object the models know; ValueError naming the unknown ones."""
+    if limits is None:
+        return
+    unknown = sorted(set(names) - set(limits.objects))
+    if unknown:
+        raise ValueError(f"unknown objects {unknown}; the models know {list(limits.objects)}")
+
 
 _NAME = r"^[A-Za-z][A-Za-z0-9_\-]*$"
 ObjectName = Annotated[str, Field(pattern=_NAME, max_length=32)]
@@ -47,32 +136,40 @@ class RecognizeRequest(BaseModel):
         },
     )
 
-    t: list[Finite] = Field(min_length=2, description="Time stamps (s), strictly increasing.")
+    t: list[Time] = Field(
+        min_length=2,
+        description="Time stamps (s), strictly increasing, spanning at most 60 s "
+        "(`Settings.max_trajectory_s`), at most 6000 of them (`max_request_samples`).",
+    )
     wrist: list[Vec3 | None] = Field(
         description="Wrist marker [x, y, z] (m) per time stamp; null where it was not seen."
     )
-    objects: dict[ObjectName, Vec3] = Field(description="Object name → centre [x, y, z] (m).")
-    threshold: float = Field(4.0, ge=1, allow_inf_nan=False, description="Υ (the paper's 4).")
-    include_rollouts: bool = Field(True, description="Return the hypotheses' mental simulations.")
+    objects: dict[ObjectName, Vec3] = Field(
+        description="Object name → centre [x, y, z] (m); names the models know (LO, RO)."
+    )
+    threshold: Number = Field(4.0, ge=1, le=1e6, description="Υ (the paper's 4).")
+    include_rollouts: StrictBool = Field(
+        True, description="Return the hypotheses' mental simulations."
+    )
 
-    _check = field_validator("objects")(_check_objects)
+    @field_validator("objects")
+    @classmethod
+    def _objects(cls, v: dict[str, list[float]], info: ValidationInfo) -> dict[str, list[float]]:
+        _check_objects(v)
+        check_object_names(v, _limits(info))
+        return v
 
-    @model_validator(mode="after")
-    def _consistent(self) -> RecognizeRequest:
-        if len(self.wrist) != len(self.t):
-            raise ValueError(
-                f"t has {len(self.t)} time stamps but wrist has {len(self.wrist)} samples; "
-                "they must match one to one"
-            )
-        for i in range(1, len(self.t)):
-            if not self.t[i] > self.t[i - 1]:
-                raise ValueError(
-                    f"t must be strictly increasing: t[{i}] = {self.t[i]} after "
-                    f"t[{i - 1}] = {self.t[i - 1]}"
-                )
-        if all(w is None for w in self.wrist):
-            raise ValueError("wrist is never seen (every sample is null)")
-        return self
+    @field_validator("t")
+    @classmethod
+    def _times(cls, v: list[float], info: ValidationInfo) -> list[float]:
+        check_times(v, _limits(info))
+        return v
+
+    @field_validator("wrist")
+    @classmethod
+    def _wrist(cls, v: list[list[float] | None], info: ValidationInfo) -> list[list[float] | None]:
+        check_wrist(info.data.get("t"), v)  # t is absent from data when it was invalid
+        return v
 
     def arrays(self) -> tuple[Array, Array, dict[str, Array]]:
         """(t (n,), wrist (n, 3) with NaN rows where not seen, objects name → (3,))."""
@@ -81,6 +178,47 @@ class RecognizeRequest(BaseModel):
         wrist = np.array([gap if w is None else w for w in self.wrist], dtype=float)
         objects = {k: np.asarray(v, dtype=float) for k, v in self.objects.items()}
         return t, wrist, objects
+
+
+class ErrorOut(BaseModel):
+    """An error other than a validation error: what went wrong, in a sentence."""
+
+    detail: str
+
+
+class FieldError(BaseModel):
+    """One problem of a request, at ``loc`` (e.g. ``["body", "wrist", 3]``)."""
+
+    loc: list[str | int]
+    msg: str
+    type: str
+
+
+class ValidationErrorOut(BaseModel):
+    """A 422: every problem found in the request."""
+
+    detail: list[FieldError]
+
+
+def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses`` of a route for these error status codes."""
+    meaning = {
+        400: "Malformed request (e.g. an invalid Content-Length)",
+        404: "No such resource",
+        409: "The resource is in a state that does not allow this",
+        429: "Every session slot is taken: retry after `Retry-After` seconds",
+        413: "Request body over `Settings.max_body_bytes`",
+        422: "Invalid request: each problem named with its location",
+        503: "Not available now (starting, full, or a worker stopped)",
+        504: "The computation took longer than its deadline",
+    }
+    return {
+        code: {
+            "model": ValidationErrorOut if code == 422 else ErrorOut,
+            "description": meaning[code],
+        }
+        for code in codes
+    }
 
 
 class DecisionOut(BaseModel):
@@ -167,7 +305,7 @@ class GenerateRequest(BaseModel):
     action: str = Field(description="A learned action, e.g. R.")
     object: ObjectName | Vec3 = Field(description="An object name of the scene or [x, y, z].")
     start: StartState
-    duration: float = Field(3.0, gt=0, le=30, allow_inf_nan=False, description="Seconds.")
+    duration: Number = Field(3.0, gt=0, le=30, description="Seconds.")
 
 
 class GenerateResponse(BaseModel):
@@ -190,8 +328,8 @@ class SessionCreate(BaseModel):
     objects: dict[ObjectName, Vec3] | None = Field(
         None, description="Object positions; default: the scene's."
     )
-    threshold: float | None = Field(None, ge=1, allow_inf_nan=False, description="Υ.")
-    events_every: int = Field(
+    threshold: Number | None = Field(None, ge=1, le=1e6, description="Υ.")
+    events_every: Integer = Field(
         1, ge=1, le=1000, description="Send the signals and robot state every n samples."
     )
 
@@ -216,9 +354,9 @@ class ReplayRequest(BaseModel):
     )
 
     recording: str = Field(description="<dataset>/<name>, as listed by GET /api/recordings.")
-    speed: float = Field(1.0, ge=0.25, le=4, description="Speed multiplier (§VI).")
+    speed: Number = Field(1.0, ge=0.25, le=4, description="Speed multiplier (§VI).")
     occlusion: Literal["none", "begin", "middle", "end"] = "none"
-    occluded_fraction: float = Field(0.0, ge=0, lt=1, description="Hidden fraction (§V).")
+    occluded_fraction: Number = Field(0.0, ge=0, lt=1, description="Hidden fraction (§V).")
 
 
 class ScoreOut(BaseModel):
@@ -247,16 +385,25 @@ class SessionOut(BaseModel):
     score: ScoreOut
     ticks: int
     late_ticks: int = Field(description="Ticks that overran their 10-ms slot (or were skipped).")
+    sim_resets: int = Field(
+        description="Times the simulation was reset after a fault (NaN or unstable state)."
+    )
     loop: dict[str, float] = Field(description="Loop timing: late fraction, tick percentiles.")
     last_decision: DecisionOut | None
     last_cycle: dict[str, Any] | None = Field(description="How the last reach went.")
 
 
 class SessionList(BaseModel):
-    """Sessions and the capacity."""
+    """How many sessions are open, and the capacity.
+
+    Not the sessions themselves: a session's id is the only key to it, known
+    to the client that opened it (its browser page or ``POST /api/sessions``).
+    """
 
     max_sessions: int
-    sessions: list[SessionOut]
+    open: int
+    viewer: int = Field(description="Browser games.")
+    api: int = Field(description="Games driven over the WebSocket.")
 
 
 class RecordingOut(BaseModel):
@@ -264,10 +411,10 @@ class RecordingOut(BaseModel):
 
     dataset: str
     name: str
-    split: str
-    action: str
-    object: str
-    label: str
+    split: str = Field(description="train or test; upload for an uploaded recording.")
+    action: str | None = Field(description="None for an unlabelled upload.")
+    object: str | None
+    label: str | None
 
 
 def finite_or_none(value: float | None) -> float | None:

@@ -17,12 +17,18 @@ Two kinds of loop:
   marker sample is one tick, so the stream is the clock — real time when the
   client sends at 100 Hz, as fast as the server accepts with ``--fast``.
 
+A fault of the simulation (NaN or unstable state, or an exception in the
+robot's tick) resets that session's robot (``server.game``); the session logs
+it, counts it and tells its subscribers. More than ``MAX_SIM_RESETS`` resets
+within ``SIM_RESET_WINDOW_S`` stop the session with that reason.
+
 The :class:`SessionManager` bounds the number of sessions and closes those
 idle for longer than ``settings.idle_timeout_s``.
 """
 
 from __future__ import annotations
 
+import collections
 import itertools
 import logging
 import math
@@ -41,7 +47,7 @@ from clp.evaluation import Condition
 from clp.learning import ModelSet
 from clp.recordings import Recording
 from server.actors import DragActor, IdleActor, ReplayActor
-from server.game import Event, Game, GameSnapshot
+from server.game import Event, Game, GameSnapshot, SimulationFault
 from server.robot.robot import Robot
 from server.robot.scene import SceneLayout, scene_model
 from server.settings import Settings
@@ -50,6 +56,12 @@ Array = NDArray[np.float64]
 Subscriber = Callable[[Event], None]
 
 logger = logging.getLogger(__name__)
+
+#: A session whose simulation is reset more often than this within
+#: ``SIM_RESET_WINDOW_S`` is closed: its faults are not transient.
+MAX_SIM_RESETS = 3
+#: The window (s, wall clock) of ``MAX_SIM_RESETS``.
+SIM_RESET_WINDOW_S = 10.0
 
 
 class SessionsFull(RuntimeError):
@@ -169,6 +181,8 @@ class Session:
         self._snapshot_every = max(1, round(settings.tick_hz / settings.scene_hz))
         self._clock = 0.0
         self._streamed = 0
+        self._resets_seen = 0
+        self._fault_times: collections.deque[float] = collections.deque()
         self._thread = threading.Thread(
             target=self._run_clocked if kind == "viewer" else self._run_streamed,
             name=f"game-{session_id}",
@@ -349,6 +363,39 @@ class Session:
                 logger.exception("session %s: command failed", self.id)
                 self._emit([{"type": "error", "message": str(exc)}])
 
+    def _step(self) -> list[Event]:
+        """One robot tick of the game, and what a simulation fault means for the session."""
+        events = self.game.step()
+        if self.game.sim_resets != self._resets_seen and self.game.last_fault is not None:
+            self._resets_seen = self.game.sim_resets
+            events += self._on_fault(self.game.last_fault)
+        return events
+
+    def _on_fault(self, fault: SimulationFault) -> list[Event]:
+        logger.warning(
+            "session %s simulation reset: %s (reset %d, robot t = %.2f s)",
+            self.id,
+            fault.reason,
+            fault.resets,
+            fault.robot_t,
+            exc_info=fault.error,
+        )
+        now = time.monotonic()
+        self._fault_times.append(now)
+        while now - self._fault_times[0] > SIM_RESET_WINDOW_S:
+            self._fault_times.popleft()
+        if len(self._fault_times) > MAX_SIM_RESETS:
+            reason = (
+                f"the simulation failed {len(self._fault_times)} times within "
+                f"{SIM_RESET_WINDOW_S:g} s (last: {fault.reason})"
+            )
+            logger.error("session %s stopped: %s", self.id, reason)
+            if self.closed_reason is None:
+                self.closed_reason = reason
+            self._stop.set()  # the manager's reaper closes it, with this reason
+            return [{"type": "error", "message": reason}]
+        return []
+
     def _tick(self) -> None:
         self._run_commands()
         events: list[Event] = []
@@ -357,7 +404,7 @@ class Session:
         if self.actor.done:
             events += self.game.actor_done()
             self.actor = IdleActor()
-        events += self.game.step()
+        events += self._step()
         self._emit(events)
         if self.stats.ticks % self._snapshot_every == 0:
             self._snapshot = self.game.snapshot()
@@ -422,7 +469,7 @@ class Session:
             except ValueError as exc:
                 self._emit([{"type": "error", "message": str(exc)}])
                 return
-            events += game.step()
+            events += self._step()
             self.stats.ticks += 1
             self._streamed += 1
             if self._streamed % self.events_every == 0:
@@ -459,7 +506,7 @@ class Session:
                 wait = t0 + k * period - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
-            self._emit(self.game.step())
+            self._emit(self._step())
 
     def info(self) -> dict[str, Any]:
         """JSON-ready summary (``GET /api/sessions/{id}``)."""
@@ -498,6 +545,7 @@ class Session:
             "score": g.score.to_dict(),
             "ticks": self.stats.ticks,
             "late_ticks": self.stats.late_ticks,
+            "sim_resets": g.sim_resets,
             "loop": self.stats.to_dict(),
             "last_decision": last_decision,
             "last_cycle": None if last is None else last.to_dict(),

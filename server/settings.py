@@ -37,6 +37,9 @@ class Settings:
         default_factory=lambda: {"LO": (0.0, -0.15, 0.0), "RO": (0.0, 0.15, 0.0)}
     )
     """Object centres of the game's table (scene frame, m): the data sets' layout."""
+    object_range_m: float = 0.1
+    """How far (m, in each coordinate) a session may move an object of the table
+    from ``objects``: the workspace in which the robot reaches both objects."""
     threshold: float = 4.0
     """Default Υ of the game and of ``POST /api/recognize``."""
     max_sessions: int = 4
@@ -68,13 +71,16 @@ class Settings:
     """Most recordings kept in ``uploads_dir`` (an upload beyond it is refused)."""
     cors_origins: tuple[str, ...] = ()
     """Origins allowed to call the API from other pages (none: CORS off)."""
+    max_connections: int = 256
+    """Connections and WebSockets served at once; beyond, uvicorn answers 503."""
     recognize_workers: int = 2
     """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
     recognize_timeout_s: float = 60.0
     """A recognition taking longer gets a 504, and its worker process is replaced."""
 
     def __post_init__(self) -> None:
-        for name in ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir", "uploads_dir"):
+        folders = ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir", "uploads_dir")
+        for name in folders:
             object.__setattr__(self, name, Path(getattr(self, name)))
         if set(self.objects) != {"LO", "RO"}:
             raise ValueError(f"objects must be LO and RO, got {sorted(self.objects)}")
@@ -82,6 +88,8 @@ class Settings:
             raise ValueError(f"port must be in [0, 65535], got {self.port}")
         if not 0 <= self.viser_port < 65536:
             raise ValueError(f"viser_port must be in [0, 65535], got {self.viser_port}")
+        if not 0 <= self.object_range_m <= 0.2:
+            raise ValueError(f"object_range_m must be in [0, 0.2], got {self.object_range_m}")
         if not self.threshold >= 1:
             raise ValueError(f"threshold must be >= 1, got {self.threshold}")
         if self.max_sessions < 1:
@@ -100,7 +108,7 @@ class Settings:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
         if not self.max_trajectory_s > 0:
             raise ValueError(f"max_trajectory_s must be > 0, got {self.max_trajectory_s}")
-        for name in ("max_body_bytes", "max_upload_bytes", "max_uploads"):
+        for name in ("max_body_bytes", "max_upload_bytes", "max_uploads", "max_connections"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         object.__setattr__(self, "cors_origins", tuple(self.cors_origins))
@@ -109,6 +117,17 @@ class Settings:
     def tick_s(self) -> float:
         """Period of the game loop (s)."""
         return 1.0 / self.tick_hz
+
+    def uvicorn_options(self) -> dict[str, object]:
+        """How uvicorn serves the app: this address, the limits, no ``Server`` header."""
+        return {
+            "host": self.host,
+            "port": self.port,
+            "ws": "websockets-sansio",
+            "ws_max_size": self.max_body_bytes,
+            "limit_concurrency": self.max_connections,
+            "server_header": False,
+        }
 
     @property
     def url(self) -> str:

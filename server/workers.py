@@ -41,6 +41,7 @@ from pydantic import ValidationError
 from clp.evaluation import movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, recognize
+from server.schemas import Limits
 
 Array = NDArray[np.float64]
 
@@ -110,7 +111,12 @@ def _error(detail: object) -> bytes:
     return orjson.dumps({"detail": detail})
 
 
-def handle_recognize(model_set: ModelSet, body: bytes, max_samples: int) -> tuple[int, bytes]:
+def request_limits(model_set: ModelSet, max_samples: int, max_duration_s: float) -> Limits:
+    """What ``POST /api/recognize`` accepts with this model set and these settings."""
+    return Limits(max_samples, max_duration_s, tuple(model_set.objects), tuple(model_set.actions))
+
+
+def handle_recognize(model_set: ModelSet, body: bytes, limits: Limits) -> tuple[int, bytes]:
     """Status and JSON body of ``POST /api/recognize`` for a raw request body.
 
     Validation errors are 422 in FastAPI's shape (``detail``: a list of
@@ -119,16 +125,15 @@ def handle_recognize(model_set: ModelSet, body: bytes, max_samples: int) -> tupl
     from server.schemas import RecognizeRequest
 
     try:
-        request = RecognizeRequest.model_validate_json(body)
+        request = RecognizeRequest.model_validate_json(body, context={"limits": limits})
     except ValidationError as e:
         errors = e.errors(include_url=False, include_context=False, include_input=False)
         for err in errors:
             err["loc"] = ("body", *err["loc"])
         return 422, _error(errors)
-    if len(request.t) > max_samples:
-        return 422, _error(f"t has {len(request.t)} samples; at most {max_samples}")
     if model_set.dims != 3:
-        return 422, _error(f"the models are {model_set.dims}-D; wrist samples are 3-D")
+        msg = f"the models are {model_set.dims}-D; wrist samples are 3-D"
+        return 422, _error([{"loc": ["body", "wrist"], "msg": msg, "type": "value_error"}])
     t, wrist, objects = request.arrays()
     # Past validation an exception is the server's fault: the caller makes it a 500.
     content = recognition_response(
@@ -148,7 +153,7 @@ def _recv_exactly(sock: socket.socket, n: int) -> bytes | None:
     return b"".join(parts)
 
 
-def _worker_main(sock: socket.socket, models_dir: str, max_samples: int) -> None:
+def _worker_main(sock: socket.socket, models_dir: str, limits: Limits) -> None:
     """A worker process: load the model set, say ready, then answer requests until EOF.
 
     It ignores SIGINT and SIGTERM: a Ctrl-C or a service stop signals the
@@ -175,7 +180,7 @@ def _worker_main(sock: socket.socket, models_dir: str, max_samples: int) -> None
         if body is None:
             return
         try:
-            status, content = handle_recognize(model_set, body, max_samples)
+            status, content = handle_recognize(model_set, body, limits)
         except Exception as e:  # keep serving; the client gets a 500 naming the error
             logger.exception("recognition failed")
             status, content = 500, _error(f"recognition failed: {type(e).__name__}: {e}")
@@ -260,7 +265,7 @@ class RecognitionWorkers:
     Args:
         models_dir: a stored model set the workers load.
         workers: number of processes.
-        max_samples: longest trajectory accepted (``Settings.max_request_samples``).
+        limits: what a request may hold (:func:`request_limits`).
         timeout_s: each request's deadline (504 after it); a worker that has
             been on one request that long is killed and replaced.
         depth: requests outstanding per worker.
@@ -270,7 +275,7 @@ class RecognitionWorkers:
         self,
         models_dir: Path,
         workers: int,
-        max_samples: int,
+        limits: Limits,
         timeout_s: float = 60.0,
         depth: int = 2,
     ) -> None:
@@ -278,7 +283,7 @@ class RecognitionWorkers:
             raise ValueError(f"need workers >= 1 and depth >= 1, got {workers} and {depth}")
         self.models_dir = models_dir
         self.workers = workers
-        self.max_samples = max_samples
+        self.limits = limits
         self.timeout_s = timeout_s
         self.depth = depth
         self._tmp: Path | None = None
@@ -294,23 +299,22 @@ class RecognitionWorkers:
     async def start(
         cls,
         model_set: ModelSet,
-        models_dir: Path | None,
         workers: int,
-        max_samples: int,
+        limits: Limits,
         timeout_s: float = 60.0,
     ) -> RecognitionWorkers:
         """Spawn the workers and wait until each has loaded the models.
 
-        ``models_dir`` None (a model set built in memory): it is saved to a
-        temporary folder for the workers to load, removed on :meth:`close`.
+        The workers load the server's own model set, saved to a private
+        temporary folder (removed on :meth:`close`), never the folder it was
+        loaded from: a worker started later (a replacement) serves the same
+        models even if the files on disk have since been changed or damaged.
         """
-        from clp.model_io import model_set_exists, save_model_set
+        from clp.model_io import save_model_set
 
-        tmp = None
-        if models_dir is None or not model_set_exists(models_dir):
-            tmp = Path(tempfile.mkdtemp(prefix="clp-workers-"))
-            models_dir = save_model_set(model_set, tmp / "models")
-        pool = cls(models_dir, workers, max_samples, timeout_s)
+        tmp = Path(tempfile.mkdtemp(prefix="clp-workers-"))
+        models_dir = save_model_set(model_set, tmp / "models")
+        pool = cls(models_dir, workers, limits, timeout_s)
         pool._tmp = tmp
         spawns: list[asyncio.Task[_Worker]] = []
         try:
@@ -331,7 +335,7 @@ class RecognitionWorkers:
         ours, theirs = socket.socketpair()
         process = self._context.Process(
             target=_worker_main,
-            args=(theirs, str(self.models_dir), self.max_samples),
+            args=(theirs, str(self.models_dir), self.limits),
             name="clp-recognize",
             daemon=True,
         )

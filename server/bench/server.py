@@ -23,6 +23,7 @@ import argparse
 import asyncio
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -236,7 +237,7 @@ def _camera_message() -> bytes:
     )
 
 
-def _viewer(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
+def _viewer(url: str, stop: threading.Event, counts: dict[str, Any]) -> None:
     """A headless viewer through the app's /viser proxy that reads every scene message."""
     import viser
     from websockets.sync.client import connect
@@ -253,6 +254,11 @@ def _viewer(url: str, stop: threading.Event, counts: dict[str, int]) -> None:
                 continue
             counts["messages"] += 1
             counts["bytes"] += len(message)
+            if "session" not in counts:  # the page's status names its own session
+                raw = message if isinstance(message, bytes) else message.encode()
+                found = re.search(rb'data-session="([A-Za-z0-9_-]+)"', raw)
+                if found:
+                    counts["session"] = found.group(1).decode()
 
 
 def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
@@ -260,15 +266,13 @@ def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
 
     http = httpx.Client(base_url=url, timeout=30)
     stop = threading.Event()
-    counts = {"messages": 0, "bytes": 0}
+    counts: dict[str, Any] = {"messages": 0, "bytes": 0}
     viewer = threading.Thread(target=_viewer, args=(url, stop, counts), daemon=True)
     viewer.start()
-    session_id = None
     deadline = time.monotonic() + 30
-    while session_id is None and time.monotonic() < deadline:
-        viewers = [s for s in http.get("/api/sessions").json()["sessions"] if s["kind"] == "viewer"]
-        session_id = viewers[0]["id"] if viewers else None
+    while "session" not in counts and time.monotonic() < deadline:
         time.sleep(0.2)
+    session_id = counts.get("session")
     if session_id is None:
         raise RuntimeError("the viewer's session did not appear")
     # Let the viewer receive the scene (meshes) before measuring.

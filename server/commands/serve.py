@@ -52,11 +52,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     print(f"CLP game server: {settings.url}  (API docs: {settings.url}docs)", flush=True)
     uvicorn.run(
         create_app(settings),
-        host=settings.host,
-        port=settings.port,
         workers=1,
         reload=False,
         log_level=args.log_level,
-        ws="websockets-sansio",
+        **settings.uvicorn_options(),  # type: ignore[arg-type]
     )
     return 0

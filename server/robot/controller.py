@@ -135,6 +135,9 @@ class ControllerConfig:
     """The actor's hand is at the objects when within this distance (m) of one."""
     leave_radius: float = 0.2
     """…and has left them when farther than this from both (hysteresis)."""
+    unstable_speed: float = 500.0
+    """Joint-space speed |q̇| (rad/s) above which the simulation is unstable
+    (commands are ≤ 2 rad/s per joint; the lids peak at ~70 rad/s in a blink)."""
 
     def __post_init__(self) -> None:
         if not self.dt > 0:
@@ -160,6 +163,8 @@ class ControllerConfig:
                 "need 0 < near_radius < leave_radius, got "
                 f"{self.near_radius} and {self.leave_radius}"
             )
+        if not self.unstable_speed > 0:
+            raise ValueError(f"unstable_speed must be > 0, got {self.unstable_speed}")
 
 
 class CounterReach:

@@ -13,11 +13,16 @@ wherever the hand is) and ignored while ``acting``. The actor leaves either by
 :meth:`Robot.actor_left` or when :meth:`Robot.update_actor` sees the wrist,
 after being near an object, farther than ``leave_radius`` from both.
 
+:meth:`Robot.fault` says, after a tick, whether the simulated state can go on
+(finite, MuJoCo's instability warnings silent, joint speeds sane); its caller
+resets the robot when it cannot (``server.game``).
+
 Headless: nothing here needs a server or a display.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -54,6 +59,14 @@ Array = NDArray[np.float64]
 PHASES: tuple[str, ...] = ("rest", "acting", "returning")
 #: Where the actor's wrist marker waits while the wrist is not seen (below the floor).
 _UNSEEN = np.array([0.0, 0.0, -10.0])
+#: MuJoCo's warnings that the simulation is unstable (it resets the data itself on
+#: the first three, so the state looks fine afterwards: only the counter tells).
+UNSTABLE_WARNINGS: tuple[mujoco.mjtWarning, ...] = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
 
 
 @dataclass(frozen=True)
@@ -120,6 +133,7 @@ class Robot:
         self._mocap = m.body("actor_wrist").mocapid[0]
         self._table_geom = m.geom("table").id
         self._robot_bodies = self._robot_descendants()
+        self._warning_stats = [self.data.warning[w] for w in UNSTABLE_WARNINGS]
         lower = m.jnt_range[[m.joint(n).id for n in ROBOT_JOINTS], 0]
         upper = m.jnt_range[[m.joint(n).id for n in ROBOT_JOINTS], 1]
         #: Joint limits (rad) of ``ROBOT_JOINTS`` as simulated, shape (20,).
@@ -154,9 +168,10 @@ class Robot:
 
     # ---- state -------------------------------------------------------------------
 
-    def reset(self) -> None:
-        """Back to the rest posture at t = 0, eyes open, no decision."""
+    def reset(self, time: float = 0.0) -> None:
+        """Back to the rest posture at t = ``time`` (s), eyes open, no decision."""
         mujoco.mj_resetData(self.model, self.data)
+        self.data.time = time
         self.data.qpos[:] = rest_qpos(self.model)
         self.data.mocap_pos[self._mocap] = _UNSEEN
         self.q_command = self.rest_posture.copy()
@@ -170,6 +185,36 @@ class Robot:
         self._actor_near = False
         self._actor_was_near = False
         self.max_table_penetration = 0.0
+        self._warnings_seen = [w.number for w in self._warning_stats]
+
+    def fault(self) -> str | None:
+        """Why the simulated state cannot go on, or None if it can.
+
+        A fault is a MuJoCo instability warning since the last call or reset
+        (``UNSTABLE_WARNINGS``), a non-finite position, velocity or joint
+        command, or a joint-space speed |q̇| above ``config.unstable_speed``.
+        Cheap enough for every tick: three dot products and four counters.
+        """
+        d = self.data
+        counts = [w.number for w in self._warning_stats]
+        if counts != self._warnings_seen:
+            changed = next(k for k, n in enumerate(counts) if n != self._warnings_seen[k])
+            self._warnings_seen = counts
+            info = int(self._warning_stats[changed].lastinfo)
+            text = mujoco.mju_warningText(UNSTABLE_WARNINGS[changed], info)
+            return f"MuJoCo warning: {text}"
+        # Sums of squares: NaN and inf propagate, and they are cheaper than isfinite.
+        speed_sq = float(d.qvel @ d.qvel)
+        rest = float(d.qpos @ d.qpos) + float(self.q_command @ self.q_command)
+        if speed_sq <= self.config.unstable_speed**2 and math.isfinite(rest):
+            return None
+        for name, x in (("qpos", d.qpos), ("qvel", d.qvel), ("joint command", self.q_command)):
+            if not np.isfinite(x).all():
+                return f"{name} not finite"
+        if not speed_sq <= self.config.unstable_speed**2:
+            speed = float(np.linalg.norm(d.qvel))
+            return f"joint speed {speed:.3g} rad/s above {self.config.unstable_speed:g} rad/s"
+        return None
 
     @property
     def time(self) -> float:

@@ -2,22 +2,25 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Annotated
 
 from fastapi import Depends, HTTPException, Request, WebSocket
+from fastapi.exceptions import RequestValidationError
 
 from clp.learning import ModelSet
 from server.catalogue import Catalogue
 from server.scene import SceneServer
+from server.schemas import Limits
 from server.sessions import SessionManager
 from server.settings import Settings
-from server.workers import RecognitionWorkers
+from server.uploads import UploadStore
+from server.workers import RecognitionWorkers, request_limits
 
 
 @dataclass
 class AppState:
-    """The loaded model set, the sessions, the recordings and the 3-D scene."""
+    """The loaded model set, the sessions, the recordings, the uploads and the 3-D scene."""
 
     settings: Settings
     model_set: ModelSet
@@ -25,6 +28,15 @@ class AppState:
     catalogue: Catalogue
     scene: SceneServer | None = None
     workers: RecognitionWorkers | None = None
+    uploads: UploadStore | None = None
+    sockets: set[str] = field(default_factory=set)
+    """Sessions with a WebSocket driving them (one at a time)."""
+    limits: Limits = field(init=False)
+    """What a request may hold (settings and the model set)."""
+
+    def __post_init__(self) -> None:
+        s = self.settings
+        self.limits = request_limits(self.model_set, s.max_request_samples, s.max_trajectory_s)
 
 
 def app_state(request: Request) -> AppState:
@@ -44,6 +56,12 @@ async def get_state(request: Request) -> AppState:
 def get_ws_state(websocket: WebSocket) -> AppState:
     """The application's state, for a WebSocket route."""
     return websocket.app.state.clp
+
+
+def invalid(loc: tuple[str | int, ...], msg: str) -> RequestValidationError:
+    """A 422 naming the field ``loc`` (e.g. ``("body", "action")``), shaped as the
+    app's other validation errors."""
+    return RequestValidationError([{"loc": loc, "msg": msg, "type": "value_error"}])
 
 
 #: A route parameter ``state: State`` receives the application's state.

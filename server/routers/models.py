@@ -3,17 +3,28 @@
 from __future__ import annotations
 
 import numpy as np
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter
 
 from clp.primitive import rollout
 from clp.recognition import hypothesis_labels
-from server.routers.deps import State
-from server.schemas import ActionOut, GenerateRequest, GenerateResponse, ModelsOut
+from server.routers.deps import State, invalid
+from server.schemas import (
+    ActionOut,
+    GenerateRequest,
+    GenerateResponse,
+    ModelsOut,
+    error_responses,
+)
 
 router = APIRouter(prefix="/api", tags=["models"])
 
 
-@router.get("/models", response_model=ModelsOut, summary="The loaded model set")
+@router.get(
+    "/models",
+    response_model=ModelsOut,
+    summary="The loaded model set",
+    responses=error_responses(503),
+)
 def get_models(state: State) -> ModelsOut:
     """The actions, objects and hypotheses of the loaded model set, and what was learned."""
     ms = state.model_set
@@ -45,17 +56,18 @@ def get_models(state: State) -> ModelsOut:
     "/generate",
     response_model=GenerateResponse,
     summary="Generate a reach with a learned CLP",
-    responses={422: {"description": "Unknown action or object, or a malformed start state"}},
+    responses=error_responses(400, 413, 422, 503),
 )
 def generate(body: GenerateRequest, state: State) -> GenerateResponse:
     """Run the action's CLP (eq. 5) open loop from the start state toward its goal on the object."""
     ms = state.model_set
     if body.action not in ms.actions:
-        raise HTTPException(422, f"unknown action {body.action!r}; known: {list(ms.actions)}")
+        known = list(ms.actions)
+        raise invalid(("body", "action"), f"unknown action {body.action!r}; known: {known}")
     if isinstance(body.object, str):
         if body.object not in state.settings.objects:
-            raise HTTPException(
-                422,
+            raise invalid(
+                ("body", "object"),
                 f"unknown object {body.object!r}; known: {sorted(state.settings.objects)} "
                 "(or give a position [x, y, z])",
             )

@@ -7,7 +7,7 @@ from fastapi.responses import Response
 from starlette.concurrency import run_in_threadpool
 
 from server.routers.deps import State
-from server.schemas import RecognizeRequest, RecognizeResponse
+from server.schemas import RecognizeRequest, RecognizeResponse, error_responses
 from server.workers import handle_recognize
 
 router = APIRouter(prefix="/api", tags=["recognition"])
@@ -22,7 +22,7 @@ _BODY = {
     "/recognize",
     response_model=RecognizeResponse,
     summary="Recognize the action in an observed wrist trajectory",
-    responses={422: {"description": "Malformed trajectory (lengths, shapes, non-finite values)"}},
+    responses=error_responses(400, 413, 422, 503, 504),
     openapi_extra={"requestBody": _BODY},
 )
 async def recognize_trajectory(request: Request, state: State) -> Response:
@@ -37,9 +37,10 @@ async def recognize_trajectory(request: Request, state: State) -> Response:
     the response's bytes.
     """
     body = await request.body()
-    limit = state.settings.max_request_samples
     if state.workers is not None:
         status, content = await state.workers.recognize(body)
     else:
-        status, content = await run_in_threadpool(handle_recognize, state.model_set, body, limit)
+        status, content = await run_in_threadpool(
+            handle_recognize, state.model_set, body, state.limits
+        )
     return Response(content, status_code=status, media_type="application/json")

@@ -122,7 +122,8 @@ def test_recognize_rejects_non_finite_values(client, recognized_right):
 def test_recognize_limits_the_length(make_client, recognized_right):
     small = make_client(max_request_samples=50)
     r = small.post("/api/recognize", json=body_of(recognized_right))
-    assert r.status_code == 422 and "at most 50" in r.json()["detail"]
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "t"] and "at most 50" in r.text
 
 
 def test_generate_reaches_the_goal(client, model_set):
@@ -221,7 +222,12 @@ def _long_body(rec, reps: int = 150) -> dict:
 def test_a_dead_recognition_worker_is_replaced(make_client, recognized_right):
     from concurrent.futures import ThreadPoolExecutor
 
-    c = make_client(recognize_workers=1, max_request_samples=200_000)
+    c = make_client(
+        recognize_workers=1,
+        max_request_samples=200_000,
+        max_trajectory_s=10_000,
+        max_body_bytes=50_000_000,
+    )
     workers = c.app.state.clp.workers
     (worker,) = workers._ready
     with ThreadPoolExecutor(1) as pool:
@@ -240,7 +246,13 @@ def test_a_dead_recognition_worker_is_replaced(make_client, recognized_right):
 
 
 def test_a_recognition_over_the_timeout_gets_504_and_a_new_worker(make_client, recognized_right):
-    c = make_client(recognize_workers=1, recognize_timeout_s=0.05, max_request_samples=200_000)
+    c = make_client(
+        recognize_workers=1,
+        recognize_timeout_s=0.05,
+        max_request_samples=200_000,
+        max_trajectory_s=10_000,
+        max_body_bytes=50_000_000,
+    )
     workers = c.app.state.clp.workers
     (worker,) = workers._ready
     long = _long_body(recognized_right)

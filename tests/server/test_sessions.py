@@ -42,7 +42,7 @@ def test_session_life_cycle(client):
     assert s["score"] == {"right": 0, "wrong": 0, "undecided": 0, "mean_decision_percent": None}
     assert client.get(f"/api/sessions/{s['id']}").json()["id"] == s["id"]
     listed = client.get("/api/sessions").json()
-    assert listed["max_sessions"] == 3 and [x["id"] for x in listed["sessions"]] == [s["id"]]
+    assert listed == {"max_sessions": 3, "open": 1, "viewer": 0, "api": 1}  # no ids
     assert client.delete(f"/api/sessions/{s['id']}").status_code == 204
     assert client.get(f"/api/sessions/{s['id']}").status_code == 404
     assert client.delete(f"/api/sessions/{s['id']}").status_code == 404
@@ -67,7 +67,7 @@ def test_session_rejects_bad_input(client, body, message):
 def test_sessions_are_bounded(client):
     ids = [client.post("/api/sessions").json()["id"] for _ in range(3)]
     r = client.post("/api/sessions")
-    assert r.status_code == 503
+    assert r.status_code == 429
     assert "the server is full: 3 of 3 games" in r.json()["detail"]
     assert r.headers["retry-after"] == "10"
     client.delete(f"/api/sessions/{ids[0]}")
@@ -121,12 +121,12 @@ def test_websocket_game_matches_the_recognizer(client, model_set, recognized_rig
         ws.send_json({"t": "soon", "wrist": None})
         assert ws.receive_json() == {
             "type": "error",
-            "message": "t must be a finite number, got 'soon'",
+            "message": "t must be a finite number within ±1e+10 s, got 'soon'",
         }
         ws.send_json({"t": 1.0, "wrist": [1, 2]})
         assert "wrist must be [x, y, z]" in ws.receive_json()["message"]
         ws.send_json({"type": "jump"})
-        assert ws.receive_json()["message"] == "unknown message type 'jump'"
+        assert ws.receive_json()["message"].startswith("unknown message type 'jump'")
         ws.send_text("[1, 2]")
         assert ws.receive_json()["message"] == "each message must be a JSON object"
     # The game ends with its connection.
