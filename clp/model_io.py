@@ -157,7 +157,10 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         entry = entries.get(name) if isinstance(entries, dict) else None
         if not isinstance(entry, dict):
             raise ValueError(f"{path}: no model entry for action {name!r}")
-        file = folder / str(entry.get("file", ""))
+        file_name = str(entry.get("file", ""))
+        if Path(file_name).name != file_name or file_name in ("", ".", ".."):
+            raise ValueError(f"{path}: model file {file_name!r} of {name!r} is not a file name")
+        file = folder / file_name
         if not file.is_file():
             raise ValueError(f"{path}: model file {file.name!r} of action {name!r} is missing")
         if _sha256(file) != entry.get("sha256"):

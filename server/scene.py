@@ -41,7 +41,7 @@ from clp.recordings import Recording
 from server.actors import DragActor
 from server.catalogue import Catalogue, CatalogueEntry
 from server.game import Event, GameSnapshot
-from server.sessions import Session, SessionManager, SessionsFull
+from server.sessions import Session, SessionManager, SessionsFull, log_tag
 from server.settings import Settings
 from server.uploads import UPLOAD_SPLIT
 
@@ -741,7 +741,7 @@ class SceneServer:
             return
         with self._lock:
             self._views[client.client_id] = view
-        logger.info("client %d plays session %s", client.client_id, session.id)
+        logger.info("client %d plays session %s", client.client_id, log_tag(session.id))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:

@@ -64,6 +64,11 @@ MAX_SIM_RESETS = 3
 SIM_RESET_WINDOW_S = 10.0
 
 
+def log_tag(session_id: str) -> str:
+    """How logs name a session: a prefix of its id (the whole id is the key to it)."""
+    return session_id[:6] + "…"
+
+
 class SessionsFull(RuntimeError):
     """Every session slot is taken."""
 
@@ -349,7 +354,7 @@ class Session:
                 try:
                     sub(event)
                 except Exception:
-                    logger.exception("session %s: a subscriber failed", self.id)
+                    logger.exception("session %s: a subscriber failed", log_tag(self.id))
 
     def _run_commands(self) -> None:
         while True:
@@ -360,7 +365,7 @@ class Session:
             try:
                 command()
             except Exception as exc:
-                logger.exception("session %s: command failed", self.id)
+                logger.exception("session %s: command failed", log_tag(self.id))
                 self._emit([{"type": "error", "message": str(exc)}])
 
     def _step(self) -> list[Event]:
@@ -374,7 +379,7 @@ class Session:
     def _on_fault(self, fault: SimulationFault) -> list[Event]:
         logger.warning(
             "session %s simulation reset: %s (reset %d, robot t = %.2f s)",
-            self.id,
+            log_tag(self.id),
             fault.reason,
             fault.resets,
             fault.robot_t,
@@ -389,7 +394,7 @@ class Session:
                 f"the simulation failed {len(self._fault_times)} times within "
                 f"{SIM_RESET_WINDOW_S:g} s (last: {fault.reason})"
             )
-            logger.error("session %s stopped: %s", self.id, reason)
+            logger.error("session %s stopped: %s", log_tag(self.id), reason)
             if self.closed_reason is None:
                 self.closed_reason = reason
             self._stop.set()  # the manager's reaper closes it, with this reason
@@ -439,7 +444,7 @@ class Session:
                     stats.skipped_ticks += behind
                     stats.late_ticks += behind
         except Exception as exc:
-            logger.exception("session %s: the game loop failed", self.id)
+            logger.exception("session %s: the game loop failed", log_tag(self.id))
             self.closed_reason = f"error: {exc}"
             self._stop.set()
             self._emit([{"type": "error", "message": str(exc)}])
@@ -454,7 +459,7 @@ class Session:
                     continue
                 self._handle(item)
         except Exception as exc:
-            logger.exception("session %s: the game loop failed", self.id)
+            logger.exception("session %s: the game loop failed", log_tag(self.id))
             self.closed_reason = f"error: {exc}"
             self._stop.set()
             self._emit([{"type": "error", "message": str(exc)}])
@@ -615,7 +620,7 @@ class SessionManager:
             raise
         with self._lock:
             self._sessions[session_id] = session
-        logger.info("session %s (%s) opened; %d open", session_id, kind, len(self))
+        logger.info("session %s (%s) opened; %d open", log_tag(session_id), kind, len(self))
         return session
 
     def get(self, session_id: str) -> Session:
@@ -644,12 +649,12 @@ class SessionManager:
                 return False
             del self._sessions[session_id]
         session.stop(reason)
-        logger.info("session %s closed (%s); %d open", session_id, reason, len(self))
+        logger.info("session %s closed (%s); %d open", log_tag(session_id), reason, len(self))
         for hook in self._on_close:
             try:
                 hook(session)
             except Exception:
-                logger.exception("on_close hook failed for session %s", session_id)
+                logger.exception("on_close hook failed for session %s", log_tag(session_id))
         return True
 
     def reap(self) -> list[str]:

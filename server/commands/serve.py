@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 from pathlib import Path
 
 from server.settings import Settings
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from clp.model_io import model_set_exists
+    from clp.model_io import load_model_set, model_set_exists
     from server.app import create_app
     from server.commands.core import train_with_progress
 
@@ -49,9 +50,19 @@ def cmd_serve(args: argparse.Namespace) -> int:
         print(f"no trained models in {settings.models_dir}: training from {settings.dataset_dir}")
         train_with_progress(str(settings.dataset_dir), str(settings.models_dir))
         print(f"wrote {settings.models_dir}")
+    try:  # verified here, so a damaged set is one clear line rather than a start-up traceback
+        model_set = load_model_set(settings.models_dir)
+    except ValueError as exc:
+        print(
+            f"clp serve: cannot load the models: {exc}\n"
+            f"retrain them (clp train {settings.dataset_dir} --out {settings.models_dir}) "
+            "or remove the folder for clp serve to train it",
+            file=sys.stderr,
+        )
+        return 2
     print(f"CLP game server: {settings.url}  (API docs: {settings.url}docs)", flush=True)
     uvicorn.run(
-        create_app(settings),
+        create_app(settings, model_set),
         workers=1,
         reload=False,
         log_level=args.log_level,

@@ -78,3 +78,55 @@ def test_refuses_bad_json_and_missing_sets(saved, tmp_path):
         load_model_set(saved)
     with pytest.raises(ValueError, match="not a model set"):
         load_model_set(tmp_path / "nowhere")
+
+
+def _rehash(saved, action):
+    """Make the manifest agree with the file again, as someone with write access could."""
+    import hashlib
+
+    data = (saved / f"{action}.lwpr.npz").read_bytes()
+    _edit_manifest(
+        saved, lambda m: m["models"][action].update(sha256=hashlib.sha256(data).hexdigest())
+    )
+
+
+class _Trap:
+    """Unpickling this creates a file: proof that a loader unpickled."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        import pathlib
+
+        return (pathlib.Path.touch, (pathlib.Path(self.path),))
+
+
+def test_a_pickle_in_a_model_file_is_refused_never_unpickled(saved, tmp_path):
+    import zipfile
+
+    trap = tmp_path / "unpickled"
+    file = saved / "L.lwpr.npz"
+    with zipfile.ZipFile(file, "a") as z:  # an object array among the real ones
+        with z.open("evil.npy", "w") as f:
+            np.lib.format.write_array(f, np.array([_Trap(trap)], dtype=object))
+    _rehash(saved, "L")
+    with pytest.raises(ValueError, match=r"not a readable LWPR file.*allow_pickle"):
+        load_model_set(saved)
+    assert not trap.exists()
+
+
+def test_a_truncated_model_file_is_refused(saved):
+    file = saved / "R.lwpr.npz"
+    file.write_bytes(file.read_bytes()[: file.stat().st_size // 2])
+    with pytest.raises(ValueError, match="checksum does not match"):
+        load_model_set(saved)
+    _rehash(saved, "R")  # even with a matching checksum
+    with pytest.raises(ValueError, match="not a readable LWPR file"):
+        load_model_set(saved)
+
+
+def test_model_file_names_cannot_leave_the_folder(saved):
+    _edit_manifest(saved, lambda m: m["models"]["L"].update(file="../L.lwpr.npz"))
+    with pytest.raises(ValueError, match="is not a file name"):
+        load_model_set(saved)

@@ -11,7 +11,7 @@ import pytest
 
 from server.game import Game
 from server.robot.robot import Robot
-from server.sessions import MAX_SIM_RESETS, SIM_RESET_WINDOW_S, Session
+from server.sessions import MAX_SIM_RESETS, SIM_RESET_WINDOW_S, Session, log_tag
 from tests.server.conftest import objects_of
 
 REST_TOLERANCE = 0.01  # rad, the robot's own "back at rest" criterion
@@ -138,11 +138,11 @@ def test_nan_resets_only_that_session(client, caplog):
     assert "qvel" in faults[0]["reason"].lower()
     warned = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert any(
-        f"session {faulty.id} simulation reset" in r.getMessage()
+        f"session {log_tag(faulty.id)} simulation reset" in r.getMessage()
         and faults[0]["reason"] in r.getMessage()
         for r in warned
     ), [r.getMessage() for r in warned]
-    assert not any(healthy.id in r.getMessage() for r in warned)
+    assert not any(log_tag(healthy.id) in r.getMessage() for r in warned)
 
     healthy_state = _robot_state(healthy)
     assert healthy_state["finite"] and healthy_state["rest_error"] < REST_TOLERANCE
