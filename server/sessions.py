@@ -190,7 +190,7 @@ class Session:
         self._fault_times: collections.deque[float] = collections.deque()
         self._thread = threading.Thread(
             target=self._run_clocked if kind == "viewer" else self._run_streamed,
-            name=f"game-{session_id}",
+            name=f"game-{log_tag(session_id)}",
             daemon=True,
         )
 

@@ -203,13 +203,6 @@ def test_recognize_workers_answer_concurrent_requests_in_order(make_client, pape
     assert [r.json() for r in pooled] == inline * 2
 
 
-def _wait_for_workers(workers, count: int) -> None:
-    deadline = time.monotonic() + 120
-    while len(workers._ready) < count:
-        assert time.monotonic() < deadline, "the recognition worker was not replaced"
-        time.sleep(0.1)
-
-
 def _long_body(rec, reps: int = 150) -> dict:
     """The recording over and over (50 000 samples or so): 0.1 s or more of work."""
     dur = rec.t[-1] - rec.t[0] + 0.01
@@ -258,8 +251,12 @@ def test_a_recognition_over_the_timeout_gets_504_and_a_new_worker(make_client, r
     long = _long_body(recognized_right)
     r = c.post("/api/recognize", json=long)
     assert r.status_code == 504 and "longer than 0.05 s" in r.json()["detail"]
-    _wait_for_workers(workers, 1)
-    assert workers._ready[0] is not worker and not worker.process.is_alive()
+    deadline = time.monotonic() + 120
+    while not (workers._ready and workers._ready[0] is not worker):  # replaced, maybe late
+        assert time.monotonic() < deadline, "the stuck worker was not replaced"
+        time.sleep(0.1)
+    worker.process.join(30)
+    assert not worker.process.is_alive()
 
 
 def test_recognition_workers_ignore_a_ctrl_c_of_the_process_group(make_client, recognized_right):
