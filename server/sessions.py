@@ -64,6 +64,29 @@ MAX_SIM_RESETS = 3
 SIM_RESET_WINDOW_S = 10.0
 
 
+def _malloc_trim() -> Callable[[], None]:
+    """glibc's ``malloc_trim(0)``, or a no-op where there is none."""
+    try:
+        import ctypes
+
+        trim = ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    trim.argtypes = [ctypes.c_size_t]
+
+    def release() -> None:
+        trim(0)
+
+    return release
+
+
+#: Hands the memory freed by a closed session back to the OS. A game's robot,
+#: recognizer and scene leave glibc heaps fragmented: without it the server's
+#: RSS grew ~0.1-0.2 MB per game played while the memory in use stayed flat
+#: (``clp bench soak``, BENCHMARKS.md).
+release_memory = _malloc_trim()
+
+
 def log_tag(session_id: str) -> str:
     """How logs name a session: a prefix of its id (the whole id is the key to it)."""
     return session_id[:6] + "…"
@@ -649,6 +672,7 @@ class SessionManager:
                 return False
             del self._sessions[session_id]
         session.stop(reason)
+        release_memory()
         logger.info("session %s closed (%s); %d open", log_tag(session_id), reason, len(self))
         for hook in self._on_close:
             try:

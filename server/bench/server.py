@@ -237,6 +237,24 @@ def _camera_message() -> bytes:
     )
 
 
+def viser_payload(message: bytes) -> bytes:
+    """The msgpack part of a viser WebSocket message, decompressed.
+
+    Viser sends ``[8 bytes] msgpack size, [8 bytes] compressed size, the zstd
+    frame, binary buffers`` (``viser.infra._infra``); anything else is returned
+    as it is.
+    """
+    import zstandard
+
+    if len(message) >= 16 and message[16:20] == b"\x28\xb5\x2f\xfd":  # zstd's magic number
+        size = int.from_bytes(message[:8], "little")
+        compressed = int.from_bytes(message[8:16], "little")
+        return zstandard.ZstdDecompressor().decompress(
+            message[16 : 16 + compressed], max_output_size=size
+        )
+    return message
+
+
 def _viewer(url: str, stop: threading.Event, counts: dict[str, Any]) -> None:
     """A headless viewer through the app's /viser proxy that reads every scene message."""
     import viser
@@ -256,7 +274,7 @@ def _viewer(url: str, stop: threading.Event, counts: dict[str, Any]) -> None:
             counts["bytes"] += len(message)
             if "session" not in counts:  # the page's status names its own session
                 raw = message if isinstance(message, bytes) else message.encode()
-                found = re.search(rb'data-session="([A-Za-z0-9_-]+)"', raw)
+                found = re.search(rb'data-session="([A-Za-z0-9_-]+)"', viser_payload(raw))
                 if found:
                     counts["session"] = found.group(1).decode()
 

@@ -16,6 +16,7 @@ BENCHMARKS: dict[str, str] = {
     "lwpr": "LWPR accuracy and speed on the reference library's benchmark data",
     "sim": "real-time factor of the simulated iCub (MuJoCo + Pinocchio IK + CLP control)",
     "server": "game server: POST /api/recognize under 20 clients, 100-Hz loop late ticks",
+    "soak": "game server: memory, threads and descriptors while clients come and go for minutes",
 }
 
 
