@@ -681,6 +681,10 @@ class SceneServer:
         self.catalogue = catalogue
         self.server: viser.ViserServer | None = None
         self._views: dict[int, ClientView] = {}
+        # Clients whose view is being built, and those of them that left meanwhile
+        # (viser may run a client's disconnect while its connect is still busy).
+        self._connecting: set[int] = set()
+        self._left_early: set[int] = set()
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._pusher: threading.Thread | None = None
@@ -727,6 +731,16 @@ class SceneServer:
             return list(self._views.values())
 
     def _connect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            self._connecting.add(client.client_id)
+        try:
+            self._open_view(client)
+        finally:
+            with self._lock:
+                self._connecting.discard(client.client_id)
+                self._left_early.discard(client.client_id)
+
+    def _open_view(self, client: viser.ClientHandle) -> None:
         try:
             session = self.sessions.create("viewer")
         except SessionsFull as exc:
@@ -740,12 +754,20 @@ class SceneServer:
             self.sessions.close(session.id, "view failed")
             return
         with self._lock:
-            self._views[client.client_id] = view
+            left = client.client_id in self._left_early
+            if not left:
+                self._views[client.client_id] = view
+        if left:  # its disconnect came while the view was built: nobody will close it
+            view.close("disconnected", notify=False)
+            self.sessions.close(session.id, "viewer disconnected")
+            return
         logger.info("client %d plays session %s", client.client_id, log_tag(session.id))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             view = self._views.pop(client.client_id, None)
+            if view is None and client.client_id in self._connecting:
+                self._left_early.add(client.client_id)
         if view is not None:
             view.close("disconnected", notify=False)
             self.sessions.close(view.session.id, "viewer disconnected")

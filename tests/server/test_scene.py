@@ -44,3 +44,35 @@ def test_hypothesis_colours_are_distinct():
     assert all(
         sum(c_ro) > sum(c_lo) for c_lo, c_ro in zip(colours[::2], colours[1::2], strict=True)
     )
+
+
+def test_a_viewer_leaving_while_its_game_is_built_leaves_no_session(client, monkeypatch):
+    import threading
+    import types
+
+    import server.scene as scene_module
+    from server.scene import SceneServer
+
+    state = client.app.state.clp
+    building, release = threading.Event(), threading.Event()
+
+    class SlowView:  # stands in for ClientView: building it takes a while
+        def __init__(self, client, session, catalogue, settings):
+            self.session = session
+            building.set()
+            release.wait(10)
+
+        def close(self, reason, notify=True):
+            pass
+
+    monkeypatch.setattr(scene_module, "ClientView", SlowView)
+    scene = SceneServer(state.settings, state.sessions, state.catalogue)
+    viewer = types.SimpleNamespace(client_id=7)
+    connect = threading.Thread(target=scene._connect, args=(viewer,))
+    connect.start()
+    assert building.wait(10)
+    assert len(state.sessions) == 1
+    scene._disconnect(viewer)  # the page is gone before its view exists
+    release.set()
+    connect.join(10)
+    assert len(state.sessions) == 0 and scene.views() == []
