@@ -328,37 +328,57 @@ def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
     }
 
 
-def run(args: argparse.Namespace) -> int:
-    from clp.model_io import model_set_exists
-    from server.commands.core import train_with_progress
+def start_server(models: str, dataset: str, log: Any = None) -> tuple[subprocess.Popen[bytes], str]:
+    """``clp serve`` in a subprocess on free loopback ports, once it answers; (process, URL).
 
-    if not model_set_exists(args.models):
-        train_with_progress(args.dataset, args.models)
+    Its stderr goes to ``log`` (default: this process's); it is stopped if it fails to start.
+    """
     port, viser_port = free_port(), free_port()
     url = f"http://127.0.0.1:{port}/"
     cmd = [
         sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-        "--viser-port", str(viser_port), "--models", args.models, "--dataset", args.dataset,
+        "--viser-port", str(viser_port), "--models", models, "--dataset", dataset,
         "--log-level", "warning",
     ]  # fmt: skip
     server = subprocess.Popen(
         cmd,
         cwd=REPO,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        stdout=subprocess.DEVNULL,  # keep this command's stdout for its own report
+        stdout=subprocess.DEVNULL,
+        stderr=log,
     )
+    deadline = time.monotonic() + 180
+    while True:
+        try:
+            if httpx.get(url + "api/health", timeout=2).json().get("status") == "ok":
+                return server, url
+        except (httpx.HTTPError, ValueError):
+            pass
+        if server.poll() is not None or time.monotonic() > deadline:
+            stop_server(server)
+            raise RuntimeError("the server did not start")
+        time.sleep(0.3)
+
+
+def stop_server(server: subprocess.Popen[bytes]) -> None:
+    """Terminate, then kill if it has not exited within 20 s."""
+    server.terminate()
+    try:
+        server.wait(20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait(10)
+
+
+def run(args: argparse.Namespace) -> int:
+    from clp.model_io import model_set_exists
+    from server.commands.core import train_with_progress
+
+    if not model_set_exists(args.models):
+        train_with_progress(args.dataset, args.models)
+    server, url = start_server(args.models, args.dataset)
     out: dict[str, Any] = {"cpus": os.cpu_count()}
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(url + "api/health", timeout=2).json().get("status") == "ok":
-                    break
-            except (httpx.HTTPError, ValueError):
-                pass
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("the server did not start")
-            time.sleep(0.3)
         if not args.skip_rest:
             bodies = _trajectories(args.dataset)
             runs = {"recognize": 0.0}
@@ -387,11 +407,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.skip_loop:
             out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
     finally:
-        server.terminate()
-        try:
-            server.wait(20)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_server(server)
     if args.json:
         print(json.dumps(out))
         return 0

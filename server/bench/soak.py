@@ -46,8 +46,6 @@ import json
 import os
 import re
 import socket
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -59,8 +57,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.bench.server import _camera_message, viser_payload
-from server.live import free_port
+from server.bench.server import _camera_message, start_server, stop_server, viser_payload
 from server.settings import REPO
 
 #: Metrics sampled from /proc and /api/health, in report order.
@@ -576,43 +573,6 @@ def soak(
     }
 
 
-def _start_server(models: str, dataset: str, log: Any) -> tuple[subprocess.Popen[bytes], str]:
-    port, viser_port = free_port(), free_port()
-    url = f"http://127.0.0.1:{port}/"
-    cmd = [
-        sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-        "--viser-port", str(viser_port), "--models", models, "--dataset", dataset,
-        "--log-level", "warning",
-    ]  # fmt: skip
-    server = subprocess.Popen(
-        cmd,
-        cwd=REPO,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        stdout=subprocess.DEVNULL,
-        stderr=log,
-    )
-    deadline = time.monotonic() + 180
-    while True:
-        try:
-            if httpx.get(url + "api/health", timeout=2).json().get("status") == "ok":
-                return server, url
-        except (httpx.HTTPError, ValueError):
-            pass
-        if server.poll() is not None or time.monotonic() > deadline:
-            _stop_server(server)
-            raise RuntimeError("the server did not start")
-        time.sleep(0.3)
-
-
-def _stop_server(server: subprocess.Popen[bytes]) -> None:
-    server.terminate()
-    try:
-        server.wait(20)
-    except subprocess.TimeoutExpired:
-        server.kill()
-        server.wait(10)
-
-
 def _left_behind(pids: Sequence[int], timeout: float = 10.0) -> list[int]:
     """The processes of ``pids`` still running after ``timeout`` s."""
     deadline = time.monotonic() + timeout
@@ -637,7 +597,7 @@ def run(args: argparse.Namespace) -> int:
     if not model_set_exists(args.models):
         train_with_progress(args.dataset, args.models)
     with tempfile.TemporaryFile() as log:
-        server, url = _start_server(args.models, args.dataset, log)
+        server, url = start_server(args.models, args.dataset, log)
         try:
             out = soak(
                 url,
@@ -653,7 +613,7 @@ def run(args: argparse.Namespace) -> int:
             )
             processes = [server.pid, *descendants(server.pid)]
         finally:
-            _stop_server(server)
+            stop_server(server)
         log.seek(0)
         log_lines = log.read().decode(errors="replace").splitlines()
     out["server_pid"] = server.pid
