@@ -44,7 +44,6 @@ Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
 """A finite JSON number."""
 Integer = Annotated[int, Strict(), BeforeValidator(_integral)]
 """A JSON integer (5 or 5.0; not "5", not true)."""
-Finite = Number
 Coordinate = Annotated[Number, Field(ge=-MAX_COORDINATE, le=MAX_COORDINATE)]
 Time = Annotated[Number, Field(ge=-MAX_TIME, le=MAX_TIME)]
 Vec3 = Annotated[list[Coordinate], Field(min_length=3, max_length=3)]
