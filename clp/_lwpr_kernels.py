@@ -737,6 +737,13 @@ def _refresh_predict_cache(h):
 
 
 @njit(cache=True, error_model="numpy")
+def refresh_predict_cache(h):
+    """Rebuild the prediction cache of handle h if an update invalidated it."""
+    if _pc_count(h)[0] == 0:
+        _refresh_predict_cache(h)
+
+
+@njit(cache=True, error_model="numpy")
 def _rows_finite(A, start):
     for i in range(start, A.shape[0]):
         for j in range(A.shape[1]):

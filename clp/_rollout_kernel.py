@@ -1,55 +1,489 @@
 """Compiled mental simulation: many CLP hypotheses stepped together (eq. 5–9).
 
 The recognizer advances 8 hypotheses (4 actions × 2 objects) one 10-ms step
-per observed sample. In numpy that is a few dozen small-array operations and
-4 LWPR calls per step, dominated by interpreter overhead; this kernel does a
-step for every hypothesis in one compiled call, calling LWPR's compiled
-prediction directly. It computes exactly what :func:`clp.primitive.step` does
-with :func:`clp.learning.lwpr_forcing` as the forcing term (the tests compare
-the two).
+per observed sample. This kernel does a step for every hypothesis in one
+compiled call. It computes what :func:`clp.primitive.step` does with
+:func:`clp.learning.lwpr_forcing` as the forcing term, bit for bit: the same
+LWPR prediction (:meth:`clp.lwpr.LWPR.predict`, the same operations in the
+same order) and the same support, the largest activation of any trustworthy
+receptive field (:func:`clp.learning.activation_support`). The tests compare.
+
+Forcing tables. Every model's trustworthy receptive fields (RFs) are copied
+once into one padded set of arrays (:func:`forcing_tables`): centres and
+diag(D) laid out field by field over the RFs, so that a scan over all RFs runs
+in vector instructions, and each RF's linear model (slope, mean, β0) in one
+row. The support needs no table of its own: it is the smallest distance q
+found while predicting, as both read the same RFs.
+
+Candidates. A hypothesis moves little in one step, so most RFs stay far from
+it. For each hypothesis and output the kernel keeps the RFs with
+√q ≤ √q_track + r at an anchor state a (r = :data:`REACH`), where q_track is
+the distance beyond which an RF counts neither for the prediction (w ≤ cutoff)
+nor for the support (w ≤ support_low). While the state x stays within
+‖x − a‖ ≤ r in the bounding metric (Σ_j max_k D_kj (x_j − a_j)², or
+λ_max ‖x − a‖² for full metrics), only those candidates are evaluated: by the
+triangle inequality in each RF's metric, √q_k(x) ≥ √q_k(a) − r, so no other
+RF can come within q_track. Once the state leaves, all RFs are scanned again
+and the anchor moves there. Small relative margins (1e-9) cover rounding. The
+result is exactly that of scanning every RF at every step.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+from collections.abc import Sequence
+from typing import NamedTuple
 
-from clp._lwpr_kernels import predict_rows
+import numpy as np
+from numba import carray, njit
+from numpy.typing import NDArray
+
+from clp import _lwpr_kernels as _k
+from clp.lwpr import KERNELS, LWPR
+
+REACH = 0.5
+"""r, in units of √q: how far a state may move from its anchor before every RF
+is scanned again. Larger keeps more candidates per step, smaller rescans more
+often; 0.5 was the fastest of 0.25–2 on the paper-protocol models."""
+
+
+class ForcingTables(NamedTuple):
+    """Every model's trustworthy receptive fields, padded to ``cap`` per output.
+
+    M models, O outputs, N inputs (normalised units, as :class:`clp.lwpr.LocalModels`).
+    """
+
+    count: NDArray[np.int64]
+    """Number of RFs, (M, O)."""
+    scan: NDArray[np.float64]
+    """Centres and diag(D), field by field over the RFs: (M, O, 2, N, cap)."""
+    metric: NDArray[np.float64]
+    """Full D for models whose metrics are not diagonal, (M, O, cap, N, N); (M, O, 0, N, N)
+    when every model is diagonal."""
+    linear: NDArray[np.float64]
+    """Per RF (slope (N), mean (N), β0): (M, O, cap, 2N + 1)."""
+    norm_in: NDArray[np.float64]
+    """(M, N)."""
+    norm_out: NDArray[np.float64]
+    """(M, O)."""
+    kernel: NDArray[np.int64]
+    """Activation kernel per model (``clp._lwpr_kernels.GAUSSIAN`` / ``BISQUARE``), (M,)."""
+    diag: NDArray[np.bool_]
+    """Whether a model's metrics are diagonal, (M,)."""
+    bound: NDArray[np.float64]
+    """The bounding metric of the candidates' test per input, (M, O, N): max_k D_kj for
+    diagonal models, the largest eigenvalue of any D_k otherwise."""
+
+
+def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
+    """Pack the models' trustworthy receptive fields (:meth:`LWPR.local_models`).
+
+    The models must share their input and output dimensions.
+    """
+    if not models:
+        raise ValueError("no models")
+    n, n_out = models[0].config.n_in, models[0].config.n_out
+    for model in models:
+        if (model.config.n_in, model.config.n_out) != (n, n_out):
+            raise ValueError("the models' input and output dimensions differ")
+    local = [model.local_models() for model in models]
+    cap = max(1, max(len(lm.beta0) for per_model in local for lm in per_model))
+    n_models = len(models)
+    diag = np.array([model.config.diag_only for model in models], dtype=np.bool_)
+    count = np.zeros((n_models, n_out), dtype=np.int64)
+    scan = np.zeros((n_models, n_out, 2, n, cap))
+    metric = np.zeros((n_models, n_out, 0 if diag.all() else cap, n, n))
+    linear = np.zeros((n_models, n_out, cap, 2 * n + 1))
+    bound = np.zeros((n_models, n_out, n))
+    for m, per_model in enumerate(local):
+        for o, lm in enumerate(per_model):
+            c = len(lm.beta0)
+            count[m, o] = c
+            scan[m, o, 0, :, :c] = lm.centre.T
+            scan[m, o, 1, :, :c] = np.diagonal(lm.metric, axis1=1, axis2=2).T
+            linear[m, o, :c] = np.column_stack([lm.slope, lm.mean, lm.beta0])
+            if c == 0:
+                continue
+            if diag[m]:
+                bound[m, o] = lm.metric.diagonal(axis1=1, axis2=2).max(axis=0)
+            else:
+                metric[m, o, :c] = lm.metric
+                bound[m, o] = np.linalg.eigvalsh(lm.metric).max() * (1.0 + 1e-6)
+    tables = ForcingTables(
+        count=count,
+        scan=scan,
+        metric=metric,
+        linear=linear,
+        norm_in=np.stack([np.asarray(m.config.norm_in, dtype=float) for m in models]),
+        norm_out=np.stack([np.asarray(m.config.norm_out, dtype=float) for m in models]),
+        kernel=np.array([KERNELS.index(m.config.kernel) for m in models], dtype=np.int64),
+        diag=diag,
+        bound=bound,
+    )
+    for a in tables:
+        a.setflags(write=False)
+    return tables
+
+
+# The handle (Forcing.handle): sizes, then the addresses of the arrays. As in
+# clp._lwpr_kernels, the compiled helpers rebuild views from the addresses, so that no
+# reference counting runs in the loops.
+H_M, H_O, H_N, H_CAP, H_NH, H_MCAP = range(6)
+(
+    H_COUNT, H_SCAN, H_METRIC, H_LINEAR, H_NORM_IN, H_NORM_OUT, H_KERNEL, H_DIAG, H_BOUND,
+    H_LIMITS, H_CAND, H_N_CAND, H_ANCHOR, H_VALID, H_Q, H_QC, H_IDX, H_WS, H_YS, H_XN,
+) = range(6, 26)  # fmt: skip
+L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF = range(5)
+
+_HELPER = dict(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_vp = _k._voidptr
+
+
+@njit(**_HELPER)
+def _count(h):
+    return carray(_vp(h[H_COUNT]), (h[H_M], h[H_O]), np.int64)
+
+
+@njit(**_HELPER)
+def _scan_table(h):
+    return carray(_vp(h[H_SCAN]), (h[H_M], h[H_O], 2, h[H_N], h[H_CAP]), np.float64)
+
+
+@njit(**_HELPER)
+def _metric(h):
+    return carray(_vp(h[H_METRIC]), (h[H_M], h[H_O], h[H_MCAP], h[H_N], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _linear(h):
+    return carray(_vp(h[H_LINEAR]), (h[H_M], h[H_O], h[H_CAP], 2 * h[H_N] + 1), np.float64)
+
+
+@njit(**_HELPER)
+def _norm_in(h):
+    return carray(_vp(h[H_NORM_IN]), (h[H_M], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _norm_out(h):
+    return carray(_vp(h[H_NORM_OUT]), (h[H_M], h[H_O]), np.float64)
+
+
+@njit(**_HELPER)
+def _kernel_of(h):
+    return carray(_vp(h[H_KERNEL]), (h[H_M],), np.int64)
+
+
+@njit(**_HELPER)
+def _diag(h):
+    return carray(_vp(h[H_DIAG]), (h[H_M],), np.bool_)
+
+
+@njit(**_HELPER)
+def _bound(h):
+    return carray(_vp(h[H_BOUND]), (h[H_M], h[H_O], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _lim(h):
+    return carray(_vp(h[H_LIMITS]), (h[H_M], 5), np.float64)
+
+
+@njit(**_HELPER)
+def _cand(h):
+    return carray(_vp(h[H_CAND]), (h[H_NH], h[H_O], h[H_CAP]), np.int64)
+
+
+@njit(**_HELPER)
+def _n_cand(h):
+    return carray(_vp(h[H_N_CAND]), (h[H_NH], h[H_O]), np.int64)
+
+
+@njit(**_HELPER)
+def _anchor(h):
+    return carray(_vp(h[H_ANCHOR]), (h[H_NH], h[H_O], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _valid(h):
+    return carray(_vp(h[H_VALID]), (h[H_NH], h[H_O]), np.bool_)
+
+
+@njit(**_HELPER)
+def _vec(h, which):
+    return carray(_vp(h[which]), (h[H_CAP],), np.float64)
+
+
+@njit(**_HELPER)
+def _idx(h):
+    return carray(_vp(h[H_IDX]), (h[H_CAP],), np.int64)
+
+
+@njit(**_HELPER)
+def _xn(h):
+    return carray(_vp(h[H_XN]), (h[H_N],), np.float64)
+
+
+@njit(inline="always", **_HELPER)
+def _q6(h, m, o, k, x0, x1, x2, x3, x4, x5):  # pragma: no cover - compiled
+    """q of RF k of a diagonal 6-input model at (x0, …, x5), unrolled (the order of
+    ``clp._lwpr_kernels._distance``), so that loops over RFs run in vector instructions."""
+    scan = _scan_table(h)
+    e0 = x0 - scan[m, o, 0, 0, k]
+    e1 = x1 - scan[m, o, 0, 1, k]
+    e2 = x2 - scan[m, o, 0, 2, k]
+    e3 = x3 - scan[m, o, 0, 3, k]
+    e4 = x4 - scan[m, o, 0, 4, k]
+    e5 = x5 - scan[m, o, 0, 5, k]
+    q = 0.0 + scan[m, o, 1, 0, k] * e0 * e0
+    q = q + scan[m, o, 1, 1, k] * e1 * e1
+    q = q + scan[m, o, 1, 2, k] * e2 * e2
+    q = q + scan[m, o, 1, 3, k] * e3 * e3
+    q = q + scan[m, o, 1, 4, k] * e4 * e4
+    return q + scan[m, o, 1, 5, k] * e5 * e5
+
+
+@njit(inline="always", **_HELPER)
+def _distance(h, m, o, k):  # pragma: no cover - compiled
+    """q of RF k at xn, in the operation order of ``clp._lwpr_kernels._distance``."""
+    scan, xn = _scan_table(h), _xn(h)
+    nz = h[H_N]
+    q = 0.0
+    if _diag(h)[m]:
+        if nz == 6:
+            q = _q6(h, m, o, k, xn[0], xn[1], xn[2], xn[3], xn[4], xn[5])
+        else:
+            for j in range(nz):
+                e = xn[j] - scan[m, o, 0, j, k]
+                q += scan[m, o, 1, j, k] * e * e
+    else:
+        D = _metric(h)
+        for j in range(nz):
+            row = 0.0
+            for i in range(nz):
+                row += D[m, o, k, j, i] * (xn[i] - scan[m, o, 0, i, k])
+            q += (xn[j] - scan[m, o, 0, j, k]) * row
+    return q
+
+
+@njit(inline="always", **_HELPER)
+def _scan(h, m, o):  # pragma: no cover - compiled
+    """q of every RF of output o at xn into the q scratch vector."""
+    c = _count(h)[m, o]
+    q = _vec(h, H_Q)
+    if _diag(h)[m]:
+        scan, xn = _scan_table(h), _xn(h)
+        if h[H_N] == 6:
+            x0, x1, x2, x3, x4, x5 = xn[0], xn[1], xn[2], xn[3], xn[4], xn[5]
+            for k in range(c):
+                q[k] = _q6(h, m, o, k, x0, x1, x2, x3, x4, x5)
+        else:
+            for k in range(c):
+                q[k] = 0.0
+            for j in range(h[H_N]):
+                xj = xn[j]
+                for k in range(c):
+                    e = xj - scan[m, o, 0, j, k]
+                    q[k] += scan[m, o, 1, j, k] * e * e
+    else:
+        for k in range(c):
+            q[k] = _distance(h, m, o, k)
+
+
+@njit(inline="always", **_HELPER)
+def _output(h, i, m, o):  # pragma: no cover - compiled
+    """LWPR's prediction of output o for hypothesis i at xn, and the smallest q of any RF of
+    that output if it is within q_track (else inf: the support is 0 there)."""
+    cand, n_cand, anchor, valid = _cand(h), _n_cand(h), _anchor(h), _valid(h)
+    lim, bound, xn = _lim(h), _bound(h), _xn(h)
+    q, qc, ws, ys, idx = _vec(h, H_Q), _vec(h, H_QC), _vec(h, H_WS), _vec(h, H_YS), _idx(h)
+    nz = h[H_N]
+    moved = 0.0
+    for j in range(nz):
+        e = xn[j] - anchor[i, o, j]
+        moved += bound[m, o, j] * e * e
+    if valid[i, o] and moved <= lim[m, L_MOVE]:
+        nc = n_cand[i, o]
+        if nz == 6 and _diag(h)[m]:
+            x0, x1, x2, x3, x4, x5 = xn[0], xn[1], xn[2], xn[3], xn[4], xn[5]
+            for a in range(nc):
+                qc[a] = _q6(h, m, o, cand[i, o, a], x0, x1, x2, x3, x4, x5)
+        else:
+            for a in range(nc):
+                qc[a] = _distance(h, m, o, cand[i, o, a])
+    else:
+        _scan(h, m, o)
+        keep = lim[m, L_KEEP]
+        nc = 0
+        for k in range(_count(h)[m, o]):
+            cand[i, o, nc] = k
+            nc += q[k] <= keep
+        n_cand[i, o] = nc
+        for j in range(nz):
+            anchor[i, o, j] = xn[j]
+        valid[i, o] = True
+        for a in range(nc):
+            qc[a] = q[cand[i, o, a]]
+    # the candidates within q_far, in the RFs' order (the prediction's order of summation)
+    q_far, q_track = lim[m, L_FAR], lim[m, L_TRACK]
+    q_min = np.inf
+    na = 0
+    for a in range(nc):
+        qa = qc[a]
+        q_min = min(q_min, qa)
+        idx[na] = cand[i, o, a]
+        ws[na] = qa
+        na += qa <= q_far
+    kernel = _kernel_of(h)[m]
+    for a in range(na):
+        ws[a] = _k._kernel(ws[a], kernel)[0]
+    lin = _linear(h)
+    if nz == 6:
+        x0, x1, x2, x3, x4, x5 = xn[0], xn[1], xn[2], xn[3], xn[4], xn[5]
+        for a in range(na):
+            k = idx[a]
+            y = lin[m, o, k, 12] + lin[m, o, k, 0] * (x0 - lin[m, o, k, 6])
+            y = y + lin[m, o, k, 1] * (x1 - lin[m, o, k, 7])
+            y = y + lin[m, o, k, 2] * (x2 - lin[m, o, k, 8])
+            y = y + lin[m, o, k, 3] * (x3 - lin[m, o, k, 9])
+            y = y + lin[m, o, k, 4] * (x4 - lin[m, o, k, 10])
+            ys[a] = y + lin[m, o, k, 5] * (x5 - lin[m, o, k, 11])
+    else:
+        for a in range(na):
+            k = idx[a]
+            y = lin[m, o, k, 2 * nz]
+            for j in range(nz):
+                y += lin[m, o, k, j] * (xn[j] - lin[m, o, k, nz + j])
+            ys[a] = y
+    cutoff = lim[m, L_CUTOFF]
+    yp = 0.0
+    sum_w = 0.0
+    for a in range(na):
+        w = ws[a]
+        if w > cutoff:
+            yp += w * ys[a]
+            sum_w += w
+    f = (yp / sum_w) * _norm_out(h)[m, o] if sum_w > 0.0 else 0.0
+    return f, q_min if q_min <= q_track else np.inf
+
+
+@njit(inline="always", **_HELPER)
+def _support(q_min, sup_lo, sup_hi):
+    w = np.exp(-0.5 * q_min) if q_min < np.inf else 0.0
+    s = (w - sup_lo) / (sup_hi - sup_lo)
+    return min(max(s, 0.0), 1.0)
 
 
 @njit(cache=True, error_model="numpy")
-def clp_steps(
-    n_steps,
-    x,
-    v,
-    g,
-    pen,
-    model_of,
-    handles,
-    cutoff,
-    sup_c,
-    sup_d,
-    sup_diag,
-    sup_start,
-    sup_norm,
-    sup_lo,
-    sup_hi,
-    prim,
-    out,
-):  # pragma: no cover - compiled
+def limits(kernel, cutoff, sup_lo, reach):  # pragma: no cover - compiled
+    """Per model (M, 5): q_far, q_track, the candidates' bound, the anchor's, the cutoff."""
+    out = np.empty((kernel.shape[0], 5))
+    q_sup = -2.0 * np.log(sup_lo) * (1.0 + 1e-9) if sup_lo > 0.0 else np.inf
+    for m in range(kernel.shape[0]):
+        q_far = _k._q_beyond(cutoff, kernel[m])
+        q_track = max(q_far, q_sup)
+        out[m, L_FAR] = q_far
+        out[m, L_TRACK] = q_track
+        out[m, L_KEEP] = ((np.sqrt(q_track) + reach) * (1.0 + 1e-9)) ** 2
+        out[m, L_MOVE] = reach * reach * (1.0 - 1e-9)
+        out[m, L_CUTOFF] = cutoff
+    return out
+
+
+class Forcing:
+    """The compiled forcing term of M models for n hypotheses: the tables, each hypothesis'
+    candidates, scratch vectors, and the handle the kernels read them through.
+
+    Any state of the candidates is correct: an invalid or distant anchor only means a scan.
+    The object must outlive every use of :attr:`handle`.
+    """
+
+    def __init__(
+        self,
+        tables: ForcingTables,
+        n_hypotheses: int,
+        cutoff: float,
+        support: tuple[float, float],
+        reach: float = REACH,
+    ) -> None:
+        if not 0.0 <= cutoff < 1.0:
+            raise ValueError(f"cutoff must be in [0, 1), got {cutoff}")
+        if not 0.0 <= support[0] < support[1] <= 1.0:
+            raise ValueError(f"need 0 <= support_low < support_high <= 1, got {support}")
+        if not reach >= 0.0:
+            raise ValueError(f"reach must be >= 0, got {reach}")
+        self.tables = tables
+        self.support = (float(support[0]), float(support[1]))
+        n_models, n_out, _, n, cap = tables.scan.shape
+        nh = max(1, n_hypotheses)
+        self._arrays = (
+            *(np.ascontiguousarray(a) for a in tables),
+            limits(tables.kernel, float(cutoff), self.support[0], float(reach)),
+            np.zeros((nh, n_out, cap), dtype=np.int64),
+            np.zeros((nh, n_out), dtype=np.int64),
+            np.zeros((nh, n_out, n)),
+            np.zeros((nh, n_out), dtype=np.bool_),
+            *(np.zeros(cap) for _ in range(2)),
+            np.zeros(cap, dtype=np.int64),
+            *(np.zeros(cap) for _ in range(2)),
+            np.zeros(n),
+        )
+        # in the order of H_COUNT ..: the tables' fields, limits, candidates, scratch
+        self.handle = (
+            n_models, n_out, n, cap, nh, tables.metric.shape[2],
+            *(a.ctypes.data for a in self._arrays),
+        )  # fmt: skip
+
+    def reset(self) -> None:
+        """Forget every candidate list (not needed for correctness)."""
+        self._arrays[13][:] = False
+
+    def __call__(self, m: int, Z: NDArray, path: bool = False) -> tuple[NDArray, NDArray]:
+        """(f (n, d), support (n,)) of model m at the goal-centred states Z, (n, 2d).
+
+        With ``path`` the rows are successive states of one hypothesis (hypothesis 0),
+        evaluated with its candidates as :func:`clp_steps` does; otherwise every RF is
+        scanned at every row. The results are the same.
+        """
+        Z = np.ascontiguousarray(Z, dtype=float)
+        n_models, n_out, _, n, _ = self.tables.scan.shape
+        if Z.ndim != 2 or Z.shape[1] != n:
+            raise ValueError(f"Z has shape {Z.shape}, expected (n, {n})")
+        if not 0 <= m < n_models:
+            raise ValueError(f"model {m} does not exist (there are {n_models})")
+        F = np.empty((Z.shape[0], n_out))
+        S = np.empty(Z.shape[0])
+        forcing_rows(self.handle, m, Z, *self.support, path, F, S)
+        return F, S
+
+
+@njit(cache=True, error_model="numpy")
+def forcing_rows(h, m, Z, sup_lo, sup_hi, path, F, S):  # pragma: no cover - compiled
+    """f and the support of model m for each row of Z into F and S (hypothesis 0's
+    candidates, kept from row to row with ``path``)."""
+    xn, norm_in, valid = _xn(h), _norm_in(h), _valid(h)
+    for r in range(Z.shape[0]):
+        for j in range(h[H_N]):
+            xn[j] = Z[r, j] / norm_in[m, j]
+        q_min = np.inf
+        for o in range(h[H_O]):
+            if not path:
+                valid[0, o] = False
+            F[r, o], q_o = _output(h, 0, m, o)
+            q_min = min(q_min, q_o)
+        S[r] = _support(q_min, sup_lo, sup_hi)
+
+
+@njit(cache=True, error_model="numpy")
+def clp_steps(n_steps, x, v, g, pen, model_of, h, sup_lo, sup_hi, prim, out):  # pragma: no cover
     """Advance hypotheses ``n_steps`` steps of semi-implicit Euler, in place.
 
     Args:
         x, v, g: positions, velocities, goals, shape (n, d); x, v updated.
         pen: ∫h dt per hypothesis, shape (n,); updated.
         model_of: index of each hypothesis' forcing model, shape (n,).
-        handles: tuple of LWPR kernel handles, one per model.
-        cutoff: LWPR prediction cutoff.
-        sup_c, sup_d: centres (K, 2d) and metrics (K, 2d, 2d) of every model's
-            trustworthy receptive fields, concatenated; model m owns rows
-            sup_start[m]:sup_start[m + 1]; sup_diag[m] marks diagonal metrics.
-        sup_norm: input normalisation per model, shape (n_models, 2d).
-        sup_lo, sup_hi: support ramp (activation where f starts / is fully on).
+        h: :attr:`Forcing.handle` for at least n hypotheses; its candidates are updated.
+        sup_lo, sup_hi: support ramp (activation where f starts / is fully on), as given
+            to :class:`Forcing`.
         prim: (K, D, p0, p1, p2, length_scale, goal_radius · length_scale, dt).
         out: positions after each step, shape (n_steps, n, d).
     """
@@ -57,68 +491,20 @@ def clp_steps(
     k_spring, damping, p0, p1, p2, ell, eps, dt = (
         prim[0], prim[1], prim[2], prim[3], prim[4], prim[5], prim[6], prim[7]
     )  # fmt: skip
-    n_models = len(handles)
-    z = np.empty((n, 2 * d))
+    xn, norm_in = _xn(h), _norm_in(h)
     f = np.empty((n, d))
     support = np.empty(n)
-    zm = np.empty((n, 2 * d))
-    fm = np.empty((n, d))
-    conf = np.empty((n, d))
-    xn = np.empty(2 * d)
-    rows = np.empty(n, dtype=np.int64)
-    # The support saturates: once some RF has w >= sup_hi it is 1 whatever the
-    # nearest RF is, so the scan stops there (q_full is -2 ln sup_hi, a hair
-    # smaller so that exp(-q/2) >= sup_hi holds despite rounding). The RF that
-    # was nearest at the previous step is tried first.
-    q_full = -2.0 * np.log(sup_hi) * (1.0 - 1e-12) - 1e-12
-    near = np.full(n, -1, dtype=np.int64)
     for step in range(n_steps):
         for i in range(n):
+            m = model_of[i]
             for j in range(d):
-                z[i, j] = x[i, j] - g[i, j]
-                z[i, d + j] = v[i, j]
-        for m in range(n_models):
-            count = 0
-            for i in range(n):
-                if model_of[i] == m:
-                    rows[count] = i
-                    zm[count] = z[i]
-                    count += 1
-            if count == 0:
-                continue
-            predict_rows(zm[:count], cutoff, False, fm[:count], conf[:count], handles[m])
-            lo_k, hi_k = sup_start[m], sup_start[m + 1]
-            for r in range(count):
-                i = rows[r]
-                f[i] = fm[r]
-                for j in range(2 * d):
-                    xn[j] = z[i, j] / sup_norm[m, j]
-                best = np.inf
-                first = near[i] if lo_k <= near[i] < hi_k else lo_k
-                for t in range(hi_k - lo_k):
-                    k = first + t
-                    if k >= hi_k:
-                        k -= hi_k - lo_k
-                    q = 0.0
-                    if sup_diag[m]:
-                        for j in range(2 * d):
-                            dx = xn[j] - sup_c[k, j]
-                            q += sup_d[k, j, j] * dx * dx
-                            if q >= best:
-                                break
-                    else:
-                        for a in range(2 * d):
-                            dxa = xn[a] - sup_c[k, a]
-                            for b in range(2 * d):
-                                q += dxa * sup_d[k, a, b] * (xn[b] - sup_c[k, b])
-                    if q < best:
-                        best = q
-                        near[i] = k
-                        if best <= q_full:
-                            break
-                w = np.exp(-0.5 * best) if best < np.inf else 0.0
-                s = (w - sup_lo) / (sup_hi - sup_lo)
-                support[i] = min(max(s, 0.0), 1.0)
+                xn[j] = (x[i, j] - g[i, j]) / norm_in[m, j]
+                xn[d + j] = v[i, j] / norm_in[m, d + j]
+            q_min = np.inf
+            for o in range(h[H_O]):
+                f[i, o], q_o = _output(h, i, m, o)
+                q_min = min(q_min, q_o)
+            support[i] = _support(q_min, sup_lo, sup_hi)
         for i in range(n):
             dist2 = 0.0
             radial = 0.0
@@ -128,7 +514,7 @@ def clp_steps(
                 radial += v[i, j] * e
             rdot = radial / np.sqrt(dist2 + eps * eps)
             inner = np.exp(min(p2 * rdot / ell, 50.0))
-            h = p0 * np.exp(p1 * inner)
+            h_i = p0 * np.exp(p1 * inner)
             gain = np.exp(-pen[i]) * support[i]
             for j in range(d):
                 acc = k_spring * (g[i, j] - x[i, j]) - damping * v[i, j]
@@ -136,4 +522,4 @@ def clp_steps(
                 v[i, j] += acc * dt
                 x[i, j] += v[i, j] * dt
                 out[step, i, j] = x[i, j]
-            pen[i] += h * dt
+            pen[i] += h_i * dt

@@ -268,6 +268,27 @@ _RF_BLOCKS = (
 _RF_SHAPES = {name: shape for name, _, shape in _k.HANDLE_ARRAYS}
 
 
+@dataclass(frozen=True)
+class LocalModels:
+    """The trustworthy receptive fields of one output dimension (normalised units).
+
+    With q_k = (x − c_k)ᵀ D_k (x − c_k) and w_k the kernel of q_k, the prediction
+    is Σ w_k ŷ_k / Σ w_k over the fields with w_k > cutoff (0 if none), where
+    ŷ_k = β0_k + slope_kᵀ (x − mean_k) (:meth:`LWPR.local_models`).
+    """
+
+    centre: NDArray[np.float64]
+    """c_k, shape (K, n_in)."""
+    metric: NDArray[np.float64]
+    """D_k, shape (K, n_in, n_in)."""
+    slope: NDArray[np.float64]
+    """The local linear models' slopes, shape (K, n_in)."""
+    mean: NDArray[np.float64]
+    """The points they are expanded about (the RFs' weighted input means), shape (K, n_in)."""
+    beta0: NDArray[np.float64]
+    """Their values there, shape (K,)."""
+
+
 class LWPR:
     """An LWPR model: ``update`` one sample at a time, ``predict`` one or a batch of queries.
 
@@ -420,6 +441,31 @@ class LWPR:
         if not _k.predict_rows(X, float(cutoff), with_conf, y, conf, self._handle):
             raise ValueError(f"{'x' if X.shape[0] == 1 else 'X'} contains NaN or inf")
         return y, conf
+
+    def local_models(self) -> tuple[LocalModels, ...]:
+        """The trustworthy receptive fields of each output, as :meth:`predict` uses them.
+
+        Copies, in normalised units, in the order the prediction sums them; one
+        :class:`LocalModels` per output dimension.
+        """
+        _k.refresh_predict_cache(self._handle)
+        a = self._a
+        n = self._x_shape[0]
+        out = []
+        for d in range(self._y_shape[0]):
+            count = int(a["pc_count"][1 + d])
+            index = a["pc_index"][d, :count]
+            linear = a["pc_linear"][d, :count]
+            out.append(
+                LocalModels(
+                    centre=np.ascontiguousarray(a["pc_scan"][0, d, :, :count].T),
+                    metric=a["mat"][_k.MAT_D, d, index].copy(),
+                    slope=linear[:, :n].copy(),
+                    mean=linear[:, n : 2 * n].copy(),
+                    beta0=linear[:, 2 * n].copy(),
+                )
+            )
+        return tuple(out)
 
     # ---- state ----------------------------------------------------------------------------
 

@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from clp._rollout_kernel import clp_steps
-from clp.learning import ModelSet, support_table
+from clp._rollout_kernel import Forcing, ForcingTables, clp_steps, forcing_tables
+from clp.learning import ModelSet
 from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, causal_fits
 from clp.primitive import PrimitiveState
@@ -474,15 +474,17 @@ class _RolloutEngine:
     """
 
     def __init__(self, model_set: ModelSet, actions_of: Sequence[str]) -> None:
-        self._models = [model_set.models[a].forcing_model for a in model_set.actions]
+        models = tuple(model_set.models[a].forcing_model for a in model_set.actions)
+        self._models = models  # the tables are valid while the models live unchanged
         self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
-        models = tuple(self._models)
-        self._c, self._d, self._diag, self._start, self._norm = _joint_support(
-            models, tuple(m.n_data for m in models), 2 * model_set.dims
-        )
-        self._cutoff = float(self._models[0].config.predict_cutoff)
         tr = model_set.training
         self._lo, self._hi = float(tr.support_low), float(tr.support_high)
+        self._forcing = Forcing(
+            _forcing_tables(models, tuple(m.n_data for m in models)),
+            len(actions_of),
+            float(models[0].config.predict_cutoff),
+            (self._lo, self._hi),
+        )
         p = model_set.primitive
         self._prim = np.array(
             [p.K, p.D, p.p0, p.p1, p.p2, p.length_scale, p.goal_radius * p.length_scale, p.dt]
@@ -495,36 +497,17 @@ class _RolloutEngine:
         """
         if out is None:
             out = np.empty((n_steps, *state.x.shape))
-        handles = tuple(m._handle for m in self._models)  # valid while the models live
         clp_steps(
             n_steps, state.x, state.v, state.g, state.penalty_integral, self._model_of,
-            handles, self._cutoff, self._c, self._d, self._diag, self._start, self._norm,
-            self._lo, self._hi, self._prim, out,
+            self._forcing.handle, self._lo, self._hi, self._prim, out,
         )  # fmt: skip
         return out
 
 
 @functools.lru_cache(maxsize=32)
-def _joint_support(
-    models: tuple[LWPR, ...], n_data: tuple[int, ...], dim: int
-) -> tuple[Array, Array, Array, Array, Array]:
-    """Every model's support table (:func:`clp.learning.support_table`) in one set of arrays.
-
-    Cached per models and their sample counts, as the tables are.
-    """
-    tables = [support_table(m) for m in models]
-    c = np.ascontiguousarray(
-        np.concatenate([t[0] for t in tables]) if tables else np.zeros((0, dim))
-    )
-    d = np.ascontiguousarray(
-        np.concatenate([t[1] for t in tables]) if tables else np.zeros((0, dim, dim))
-    )
-    diag = np.array([t[2] for t in tables], dtype=np.bool_)
-    start = np.concatenate([[0], np.cumsum([len(t[0]) for t in tables])]).astype(np.int64)
-    norm = np.ascontiguousarray(np.stack([t[3] for t in tables]))
-    for a in (c, d, diag, start, norm):
-        a.setflags(write=False)
-    return c, d, diag, start, norm
+def _forcing_tables(models: tuple[LWPR, ...], n_data: tuple[int, ...]) -> ForcingTables:
+    """:func:`clp._rollout_kernel.forcing_tables`, cached per models and their sample counts."""
+    return forcing_tables(models)
 
 
 @dataclass(frozen=True)

@@ -44,10 +44,11 @@ def test_the_lean_client_reads_responses_and_keeps_the_connection(live, recogniz
 def test_load_counts_requests_errors_and_cpu(live, paper_test):
     bodies = [json.dumps(body_of(rec, include_rollouts=False)).encode() for rec in paper_test[:4]]
     bodies.append(b'{"t": [0, 1]}')  # an error
-    run = asyncio.run(_load(live.url, bodies, 2, 5, server_pid=os.getpid()))
-    assert len(run["latencies"]) == 10
-    assert run["errors"] == 2  # the bad body, once per client
-    assert run["decided"] <= 8 and run["wall"] > 0
+    # enough requests for their CPU time to exceed the 10-ms resolution of /proc's counters
+    run = asyncio.run(_load(live.url, bodies, 2, 25, server_pid=os.getpid()))
+    assert len(run["latencies"]) == 50
+    assert run["errors"] == 10  # the bad body, every fifth request of each client
+    assert run["decided"] <= 40 and run["wall"] > 0
     # The live server runs in this process: its CPU shows as "server" and "client".
     assert set(run["cpu"]) == {"server", "workers", "client"}
     assert run["cpu"]["server"] > 0 and run["cpu"]["workers"] > 0
