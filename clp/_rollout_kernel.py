@@ -30,6 +30,7 @@ result is exactly that of scanning every RF at every step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -127,11 +128,12 @@ def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
 # The handle (Forcing.handle): sizes, then the addresses of the arrays. As in
 # clp._lwpr_kernels, the compiled helpers rebuild views from the addresses, so that no
 # reference counting runs in the loops.
-H_M, H_O, H_N, H_CAP, H_NH, H_MCAP = range(6)
+H_M, H_O, H_N, H_CAP, H_MCAP, H_NH = range(6)
 (
     H_COUNT, H_SCAN, H_METRIC, H_LINEAR, H_NORM_IN, H_NORM_OUT, H_KERNEL, H_DIAG, H_BOUND,
-    H_LIMITS, H_CAND, H_N_CAND, H_ANCHOR, H_VALID, H_Q, H_QC, H_IDX, H_WS, H_YS, H_XN,
-) = range(6, 26)  # fmt: skip
+    H_LIMITS,
+) = range(6, 16)  # fmt: skip
+H_INTS, H_FLOATS, H_VALID = range(16, 19)  # a Workspace's blocks
 L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF = range(5)
 
 _HELPER = dict(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
@@ -188,19 +190,54 @@ def _lim(h):
     return carray(_vp(h[H_LIMITS]), (h[H_M], 5), np.float64)
 
 
+# A Workspace's int64 block: cand (NH, O, CAP), n_cand (NH, O), idx (CAP), bits (CAP);
+# its float64 block: anchor (NH, O, N), q, qc, ws, ys (CAP each), xn (N); valid (NH, O).
 @njit(**_HELPER)
 def _cand(h):
-    return carray(_vp(h[H_CAND]), (h[H_NH], h[H_O], h[H_CAP]), np.int64)
+    return carray(_vp(h[H_INTS]), (h[H_NH], h[H_O], h[H_CAP]), np.int64)
 
 
 @njit(**_HELPER)
 def _n_cand(h):
-    return carray(_vp(h[H_N_CAND]), (h[H_NH], h[H_O]), np.int64)
+    at = h[H_INTS] + 8 * h[H_NH] * h[H_O] * h[H_CAP]
+    return carray(_vp(at), (h[H_NH], h[H_O]), np.int64)
+
+
+@njit(**_HELPER)
+def _idx(h):
+    at = h[H_INTS] + 8 * h[H_NH] * h[H_O] * (h[H_CAP] + 1)
+    return carray(_vp(at), (h[H_CAP],), np.int64)
+
+
+@njit(**_HELPER)
+def _bits(h):
+    at = h[H_INTS] + 8 * (h[H_NH] * h[H_O] * (h[H_CAP] + 1) + h[H_CAP])
+    return carray(_vp(at), (h[H_CAP],), np.int64)
+
+
+@njit(**_HELPER)
+def _scale(h):
+    """_bits as doubles."""
+    at = h[H_INTS] + 8 * (h[H_NH] * h[H_O] * (h[H_CAP] + 1) + h[H_CAP])
+    return carray(_vp(at), (h[H_CAP],), np.float64)
 
 
 @njit(**_HELPER)
 def _anchor(h):
-    return carray(_vp(h[H_ANCHOR]), (h[H_NH], h[H_O], h[H_N]), np.float64)
+    return carray(_vp(h[H_FLOATS]), (h[H_NH], h[H_O], h[H_N]), np.float64)
+
+
+@njit(**_HELPER)
+def _vec(h, which):
+    """Scratch vector ``which`` (0: q, 1: qc, 2: ws, 3: ys)."""
+    at = h[H_FLOATS] + 8 * (h[H_NH] * h[H_O] * h[H_N] + which * h[H_CAP])
+    return carray(_vp(at), (h[H_CAP],), np.float64)
+
+
+@njit(**_HELPER)
+def _xn(h):
+    at = h[H_FLOATS] + 8 * (h[H_NH] * h[H_O] * h[H_N] + 4 * h[H_CAP])
+    return carray(_vp(at), (h[H_N],), np.float64)
 
 
 @njit(**_HELPER)
@@ -208,19 +245,53 @@ def _valid(h):
     return carray(_vp(h[H_VALID]), (h[H_NH], h[H_O]), np.bool_)
 
 
-@njit(**_HELPER)
-def _vec(h, which):
-    return carray(_vp(h[which]), (h[H_CAP],), np.float64)
+@njit(inline="always", **_HELPER)
+def _gaussian(w, bits, scale, n):  # pragma: no cover - compiled
+    """w[:n] ← exp(−w/2), the Gaussian activation of the distances in w[:n], in vector
+    instructions (libm's exp is one call per value, and was a third of the simulation).
+
+    exp(x) = 2^k e^r with k = round(x / ln 2), r = x − k ln 2 (ln 2 in two parts, the first
+    exact in k ln 2), e^r by its Taylor polynomial of degree 13 (|r| ≤ ln 2 / 2, so the
+    truncation is below 1e-17), and 2^k made from its exponent bits in ``bits``, which
+    ``scale`` views as doubles. Within 1 ulp of libm's exp (tested). If any value is below
+    e^−708, where 2^k would be subnormal, libm's exp does them all.
+    """
+    largest = 0.0
+    for a in range(n):
+        largest = max(largest, w[a])
+    if not largest <= 1416.0:
+        for a in range(n):
+            w[a] = math.exp(-0.5 * w[a])
+        return
+    for a in range(n):
+        x = -0.5 * w[a]
+        kf = np.floor(x * 1.4426950408889634 + 0.5)
+        r = (x - kf * 6.93147180369123816490e-01) - kf * 1.90821492927058770002e-10
+        p = 1.0 / 6227020800.0
+        p = p * r + 1.0 / 479001600.0
+        p = p * r + 1.0 / 39916800.0
+        p = p * r + 1.0 / 3628800.0
+        p = p * r + 1.0 / 362880.0
+        p = p * r + 1.0 / 40320.0
+        p = p * r + 1.0 / 5040.0
+        p = p * r + 1.0 / 720.0
+        p = p * r + 1.0 / 120.0
+        p = p * r + 1.0 / 24.0
+        p = p * r + 1.0 / 6.0
+        p = p * r + 0.5
+        w[a] = 1.0 + (r + r * r * p)
+        bits[a] = (np.int64(kf) + 1023) << 52
+    for a in range(n):
+        w[a] *= scale[a]
 
 
-@njit(**_HELPER)
-def _idx(h):
-    return carray(_vp(h[H_IDX]), (h[H_CAP],), np.int64)
-
-
-@njit(**_HELPER)
-def _xn(h):
-    return carray(_vp(h[H_XN]), (h[H_N],), np.float64)
+@njit(cache=True, error_model="numpy")
+def gaussian_activation(q):  # pragma: no cover - compiled
+    """exp(−q/2) for each q >= 0 as the step kernel computes it (for tests)."""
+    w = q.copy()
+    bits = np.empty(len(q), dtype=np.int64)
+    _gaussian(w, bits, bits.view(np.float64), len(q))
+    return w
 
 
 @njit(inline="always", **_HELPER)
@@ -269,7 +340,7 @@ def _distance(h, m, o, k):  # pragma: no cover - compiled
 def _scan(h, m, o):  # pragma: no cover - compiled
     """q of every RF of output o at xn into the q scratch vector."""
     c = _count(h)[m, o]
-    q = _vec(h, H_Q)
+    q = _vec(h, 0)
     if _diag(h)[m]:
         scan, xn = _scan_table(h), _xn(h)
         if h[H_N] == 6:
@@ -295,7 +366,7 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
     that output if it is within q_track (else inf: the support is 0 there)."""
     cand, n_cand, anchor, valid = _cand(h), _n_cand(h), _anchor(h), _valid(h)
     lim, bound, xn = _lim(h), _bound(h), _xn(h)
-    q, qc, ws, ys, idx = _vec(h, H_Q), _vec(h, H_QC), _vec(h, H_WS), _vec(h, H_YS), _idx(h)
+    q, qc, ws, ys, idx = _vec(h, 0), _vec(h, 1), _vec(h, 2), _vec(h, 3), _idx(h)
     nz = h[H_N]
     moved = 0.0
     for j in range(nz):
@@ -334,8 +405,11 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
         ws[na] = qa
         na += qa <= q_far
     kernel = _kernel_of(h)[m]
-    for a in range(na):
-        ws[a] = _k._kernel(ws[a], kernel)[0]
+    if kernel == _k.GAUSSIAN:
+        _gaussian(ws, _bits(h), _scale(h), na)
+    else:
+        for a in range(na):
+            ws[a] = _k._kernel(ws[a], kernel)[0]
     lin = _linear(h)
     if nz == 6:
         x0, x1, x2, x3, x4, x5 = xn[0], xn[1], xn[2], xn[3], xn[4], xn[5]
@@ -390,17 +464,15 @@ def limits(kernel, cutoff, sup_lo, reach):  # pragma: no cover - compiled
 
 
 class Forcing:
-    """The compiled forcing term of M models for n hypotheses: the tables, each hypothesis'
-    candidates, scratch vectors, and the handle the kernels read them through.
+    """The compiled forcing term of M models: their tables and the limits of the
+    candidates' test. :meth:`workspace` gives the state of n hypotheses to step.
 
-    Any state of the candidates is correct: an invalid or distant anchor only means a scan.
-    The object must outlive every use of :attr:`handle`.
+    The object must outlive every handle made from it.
     """
 
     def __init__(
         self,
         tables: ForcingTables,
-        n_hypotheses: int,
         cutoff: float,
         support: tuple[float, float],
         reach: float = REACH,
@@ -413,36 +485,24 @@ class Forcing:
             raise ValueError(f"reach must be >= 0, got {reach}")
         self.tables = tables
         self.support = (float(support[0]), float(support[1]))
-        n_models, n_out, _, n, cap = tables.scan.shape
-        nh = max(1, n_hypotheses)
         self._arrays = (
             *(np.ascontiguousarray(a) for a in tables),
             limits(tables.kernel, float(cutoff), self.support[0], float(reach)),
-            np.zeros((nh, n_out, cap), dtype=np.int64),
-            np.zeros((nh, n_out), dtype=np.int64),
-            np.zeros((nh, n_out, n)),
-            np.zeros((nh, n_out), dtype=np.bool_),
-            *(np.zeros(cap) for _ in range(2)),
-            np.zeros(cap, dtype=np.int64),
-            *(np.zeros(cap) for _ in range(2)),
-            np.zeros(n),
         )
-        # in the order of H_COUNT ..: the tables' fields, limits, candidates, scratch
-        self.handle = (
-            n_models, n_out, n, cap, nh, tables.metric.shape[2],
-            *(a.ctypes.data for a in self._arrays),
-        )  # fmt: skip
+        n_models, n_out, _, n, cap = tables.scan.shape
+        self._sizes = (n_models, n_out, n, cap, tables.metric.shape[2])
+        self._addresses = tuple(a.ctypes.data for a in self._arrays)
 
-    def reset(self) -> None:
-        """Forget every candidate list (not needed for correctness)."""
-        self._arrays[13][:] = False
+    def workspace(self, n_hypotheses: int) -> Workspace:
+        """Candidates and scratch vectors for stepping ``n_hypotheses`` hypotheses."""
+        return Workspace(self, n_hypotheses)
 
     def __call__(self, m: int, Z: NDArray, path: bool = False) -> tuple[NDArray, NDArray]:
         """(f (n, d), support (n,)) of model m at the goal-centred states Z, (n, 2d).
 
-        With ``path`` the rows are successive states of one hypothesis (hypothesis 0),
-        evaluated with its candidates as :func:`clp_steps` does; otherwise every RF is
-        scanned at every row. The results are the same.
+        With ``path`` the rows are successive states of one hypothesis, evaluated with
+        its candidates as :func:`clp_steps` does; otherwise every RF is scanned at every
+        row. The results are the same.
         """
         Z = np.ascontiguousarray(Z, dtype=float)
         n_models, n_out, _, n, _ = self.tables.scan.shape
@@ -452,14 +512,40 @@ class Forcing:
             raise ValueError(f"model {m} does not exist (there are {n_models})")
         F = np.empty((Z.shape[0], n_out))
         S = np.empty(Z.shape[0])
-        forcing_rows(self.handle, m, Z, *self.support, path, F, S)
+        work = self.workspace(1)
+        forcing_rows(work.handle, m, Z, *self.support, path, F, S)
         return F, S
+
+
+class Workspace:
+    """Each hypothesis' candidates and the kernels' scratch vectors, in three blocks, and
+    the :attr:`handle` :func:`clp_steps` reads them and the :class:`Forcing` through.
+
+    Any state of the candidates is correct: a stale or distant anchor only means a scan.
+    The object must outlive every use of its handle.
+    """
+
+    def __init__(self, forcing: Forcing, n_hypotheses: int) -> None:
+        n_models, n_out, n, cap, _ = forcing._sizes
+        nh = max(1, n_hypotheses)
+        self._forcing = forcing  # keeps the tables alive
+        self._ints = np.empty(nh * n_out * (cap + 1) + 2 * cap, dtype=np.int64)
+        self._floats = np.empty(nh * n_out * n + 4 * cap + n)
+        self._valid = np.zeros(nh * n_out, dtype=np.bool_)
+        self.handle = (
+            *forcing._sizes, nh, *forcing._addresses,
+            self._ints.ctypes.data, self._floats.ctypes.data, self._valid.ctypes.data,
+        )  # fmt: skip
+
+    def reset(self) -> None:
+        """Forget every candidate list (never needed for correctness)."""
+        self._valid[:] = False
 
 
 @njit(cache=True, error_model="numpy")
 def forcing_rows(h, m, Z, sup_lo, sup_hi, path, F, S):  # pragma: no cover - compiled
-    """f and the support of model m for each row of Z into F and S (hypothesis 0's
-    candidates, kept from row to row with ``path``)."""
+    """f and the support of model m for each row of Z into F and S (as hypothesis 0, its
+    candidates kept from row to row with ``path``)."""
     xn, norm_in, valid = _xn(h), _norm_in(h), _valid(h)
     for r in range(Z.shape[0]):
         for j in range(h[H_N]):
@@ -481,9 +567,9 @@ def clp_steps(n_steps, x, v, g, pen, model_of, h, sup_lo, sup_hi, prim, out):  #
         x, v, g: positions, velocities, goals, shape (n, d); x, v updated.
         pen: ∫h dt per hypothesis, shape (n,); updated.
         model_of: index of each hypothesis' forcing model, shape (n,).
-        h: :attr:`Forcing.handle` for at least n hypotheses; its candidates are updated.
+        h: :attr:`Workspace.handle` for at least n hypotheses; its candidates are updated.
         sup_lo, sup_hi: support ramp (activation where f starts / is fully on), as given
-            to :class:`Forcing`.
+            to the :class:`Forcing`.
         prim: (K, D, p0, p1, p2, length_scale, goal_radius · length_scale, dt).
         out: positions after each step, shape (n_steps, n, d).
     """

@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from clp._rollout_kernel import Forcing, ForcingTables, clp_steps, forcing_tables
+from clp._rollout_kernel import Forcing, clp_steps, forcing_tables
 from clp.learning import ModelSet
 from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, causal_fits
@@ -479,12 +479,13 @@ class _RolloutEngine:
         self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
         tr = model_set.training
         self._lo, self._hi = float(tr.support_low), float(tr.support_high)
-        self._forcing = Forcing(
-            _forcing_tables(models, tuple(m.n_data for m in models)),
-            len(actions_of),
+        forcing = _forcing(
+            models,
+            tuple(m.n_data for m in models),
             float(models[0].config.predict_cutoff),
             (self._lo, self._hi),
         )
+        self._work = forcing.workspace(len(actions_of))
         p = model_set.primitive
         self._prim = np.array(
             [p.K, p.D, p.p0, p.p1, p.p2, p.length_scale, p.goal_radius * p.length_scale, p.dt]
@@ -499,15 +500,20 @@ class _RolloutEngine:
             out = np.empty((n_steps, *state.x.shape))
         clp_steps(
             n_steps, state.x, state.v, state.g, state.penalty_integral, self._model_of,
-            self._forcing.handle, self._lo, self._hi, self._prim, out,
+            self._work.handle, self._lo, self._hi, self._prim, out,
         )  # fmt: skip
         return out
 
 
 @functools.lru_cache(maxsize=32)
-def _forcing_tables(models: tuple[LWPR, ...], n_data: tuple[int, ...]) -> ForcingTables:
-    """:func:`clp._rollout_kernel.forcing_tables`, cached per models and their sample counts."""
-    return forcing_tables(models)
+def _forcing(
+    models: tuple[LWPR, ...],
+    n_data: tuple[int, ...],
+    cutoff: float,
+    support: tuple[float, float],
+) -> Forcing:
+    """The models' compiled forcing term, cached per models and their sample counts."""
+    return Forcing(forcing_tables(models), cutoff, support)
 
 
 @dataclass(frozen=True)

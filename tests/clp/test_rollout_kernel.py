@@ -3,10 +3,12 @@ activation support, bit for bit where the operations are the same, whatever the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
-from clp._rollout_kernel import REACH, Forcing, forcing_tables
+from clp._rollout_kernel import REACH, Forcing, forcing_tables, gaussian_activation
 from clp.learning import activation_support
 from clp.lwpr import LWPR, LWPRConfig
 
@@ -57,12 +59,13 @@ CASES = {
 @pytest.mark.parametrize("case", CASES)
 def test_forcing_is_lwprs_prediction_and_the_activation_support(case):
     model = trained(**CASES[case], seed=1)
-    forcing = Forcing(forcing_tables([model]), 1, model.config.predict_cutoff, SUPPORT)
+    forcing = Forcing(forcing_tables([model]), model.config.predict_cutoff, SUPPORT)
     Z = states(model, 400, seed=2, step=0.02)
     f, s = forcing(0, Z)
     f_ref, s_ref = reference(model, Z)
-    # the same operations in the same order as LWPR.predict
-    np.testing.assert_array_equal(f, f_ref)
+    # LWPR.predict's operations in its order, but for the exponential (within 1 ulp of
+    # libm's): a weighted mean of the same values, equal to a few ulp
+    np.testing.assert_allclose(f, f_ref, rtol=1e-13, atol=1e-15)
     assert 0 < np.count_nonzero(f) and 0 < np.count_nonzero(s)
     # the support's exponential is numpy's there (and its distance a different order for full
     # metrics), hence a rounding tolerance
@@ -76,7 +79,7 @@ def test_candidates_change_nothing(case, reach):
     """Keeping candidates along a path gives exactly the full scan's results."""
     model = trained(**CASES[case], seed=3)
     tables = forcing_tables([model])
-    forcing = Forcing(tables, 1, model.config.predict_cutoff, SUPPORT, reach=reach)
+    forcing = Forcing(tables, model.config.predict_cutoff, SUPPORT, reach=reach)
     for step in (0.003, 0.03, 0.3):
         Z = states(model, 300, seed=4, step=step)
         (f_path, s_path), (f_scan, s_scan) = forcing(0, Z, path=True), forcing(0, Z)
@@ -88,9 +91,9 @@ def test_tables_hold_every_model_and_validate():
     a, b = trained(6, 3, seed=5), trained(6, 3, seed=6, init_D=40.0)
     tables = forcing_tables([a, b])
     assert [list(c) for c in tables.count] == [list(a.num_rfs), list(b.num_rfs)]
-    forcing = Forcing(tables, 2, 0.001, SUPPORT)
+    forcing = Forcing(tables, 0.001, SUPPORT)
     Z = states(b, 50, seed=7, step=0.05)
-    np.testing.assert_array_equal(forcing(1, Z)[0], b.predict_batch(Z))
+    np.testing.assert_allclose(forcing(1, Z)[0], b.predict_batch(Z), rtol=1e-13, atol=1e-15)
     with pytest.raises(ValueError, match="dimensions differ"):
         forcing_tables([a, trained(4, 2, seed=8)])
     with pytest.raises(ValueError, match="no models"):
@@ -100,7 +103,25 @@ def test_tables_hold_every_model_and_validate():
     with pytest.raises(ValueError, match=r"Z has shape \(50, 5\)"):
         forcing(0, Z[:, :5])
     with pytest.raises(ValueError, match="cutoff"):
-        Forcing(tables, 2, 1.0, SUPPORT)
+        Forcing(tables, 1.0, SUPPORT)
     with pytest.raises(ValueError, match="support_low"):
-        Forcing(tables, 2, 0.001, (0.3, 0.2))
+        Forcing(tables, 0.001, (0.3, 0.2))
     assert not tables.scan.flags.writeable
+
+
+def test_the_vectorised_exponential_is_within_one_ulp_of_libms():
+    q = np.concatenate(
+        [
+            np.linspace(0.0, 30.0, 200_001),  # the range used with the default cutoff
+            np.linspace(30.0, 1416.0, 100_001),
+            [0.0, 1e-300, 5e-324, 1415.999, 1416.0],
+        ]
+    )
+    w = gaussian_activation(q)
+    exact = np.array([math.exp(-0.5 * v) for v in q])
+    ulp = np.abs(w - exact) / np.spacing(exact)
+    assert ulp.max() <= 1.0
+    assert w[200_001 + 100_001] == 1.0  # exp(0)
+    # beyond e^-708 (subnormal results) and at infinity, libm's values exactly
+    tail = np.array([1416.0, 1417.0, 1480.0, 1489.0, 1600.0, np.inf, 0.5])
+    np.testing.assert_array_equal(gaussian_activation(tail), [math.exp(-0.5 * v) for v in tail])
