@@ -245,7 +245,7 @@ def _valid(h):
     return carray(_vp(h[H_VALID]), (h[H_NH], h[H_O]), np.bool_)
 
 
-@njit(inline="always", **_HELPER)
+@njit(**_HELPER)
 def _gaussian(w, bits, scale, n):  # pragma: no cover - compiled
     """w[:n] ← exp(−w/2), the Gaussian activation of the distances in w[:n], in vector
     instructions (libm's exp is one call per value, and was a third of the simulation).
@@ -294,7 +294,7 @@ def gaussian_activation(q):  # pragma: no cover - compiled
     return w
 
 
-@njit(inline="always", **_HELPER)
+@njit(**_HELPER)
 def _q6(h, m, o, k, x0, x1, x2, x3, x4, x5):  # pragma: no cover - compiled
     """q of RF k of a diagonal 6-input model at (x0, …, x5), unrolled (the order of
     ``clp._lwpr_kernels._distance``), so that loops over RFs run in vector instructions."""
@@ -313,7 +313,7 @@ def _q6(h, m, o, k, x0, x1, x2, x3, x4, x5):  # pragma: no cover - compiled
     return q + scan[m, o, 1, 5, k] * e5 * e5
 
 
-@njit(inline="always", **_HELPER)
+@njit(**_HELPER)
 def _distance(h, m, o, k):  # pragma: no cover - compiled
     """q of RF k at xn, in the operation order of ``clp._lwpr_kernels._distance``."""
     scan, xn = _scan_table(h), _xn(h)
@@ -336,7 +336,7 @@ def _distance(h, m, o, k):  # pragma: no cover - compiled
     return q
 
 
-@njit(inline="always", **_HELPER)
+@njit(**_HELPER)
 def _scan(h, m, o):  # pragma: no cover - compiled
     """q of every RF of output o at xn into the q scratch vector."""
     c = _count(h)[m, o]
@@ -440,7 +440,7 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
     return f, q_min if q_min <= q_track else np.inf
 
 
-@njit(inline="always", **_HELPER)
+@njit(**_HELPER)
 def _support(q_min, sup_lo, sup_hi):
     w = np.exp(-0.5 * q_min) if q_min < np.inf else 0.0
     s = (w - sup_lo) / (sup_hi - sup_lo)
