@@ -246,20 +246,18 @@ def _valid(h):
 
 
 @njit(**_HELPER)
-def _gaussian(w, bits, scale, n):  # pragma: no cover - compiled
+def _gaussian(w, bits, scale, n, q_far):  # pragma: no cover - compiled
     """w[:n] ← exp(−w/2), the Gaussian activation of the distances in w[:n], in vector
     instructions (libm's exp is one call per value, and was a third of the simulation).
 
     exp(x) = 2^k e^r with k = round(x / ln 2), r = x − k ln 2 (ln 2 in two parts, the first
     exact in k ln 2), e^r by its Taylor polynomial of degree 13 (|r| ≤ ln 2 / 2, so the
     truncation is below 1e-17), and 2^k made from its exponent bits in ``bits``, which
-    ``scale`` views as doubles. Within 1 ulp of libm's exp (tested). If any value is below
-    e^−708, where 2^k would be subnormal, libm's exp does them all.
+    ``scale`` views as doubles. Within 1 ulp of libm's exp (tested). The distances are at
+    most q_far; if that allows values below e^−708, where 2^k would be subnormal (a
+    cutoff below e^−708), libm's exp does them all.
     """
-    largest = 0.0
-    for a in range(n):
-        largest = max(largest, w[a])
-    if not largest <= 1416.0:
+    if not q_far <= 1416.0:
         for a in range(n):
             w[a] = math.exp(-0.5 * w[a])
         return
@@ -290,7 +288,7 @@ def gaussian_activation(q):  # pragma: no cover - compiled
     """exp(−q/2) for each q >= 0 as the step kernel computes it (for tests)."""
     w = q.copy()
     bits = np.empty(len(q), dtype=np.int64)
-    _gaussian(w, bits, bits.view(np.float64), len(q))
+    _gaussian(w, bits, bits.view(np.float64), len(q), q.max() if len(q) else 0.0)
     return w
 
 
@@ -406,7 +404,7 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
         na += qa <= q_far
     kernel = _kernel_of(h)[m]
     if kernel == _k.GAUSSIAN:
-        _gaussian(ws, _bits(h), _scale(h), na)
+        _gaussian(ws, _bits(h), _scale(h), na, q_far)
     else:
         for a in range(na):
             ws[a] = _k._kernel(ws[a], kernel)[0]
