@@ -179,8 +179,10 @@ def _sg_velocity(t, x, half, order, coeffs):  # pragma: no cover - compiled
         scale = max(abs(t[lo] - centre), abs(t[lo + width - 1] - centre))
         # Least squares in u = (t − centre) / scale by the normal equations
         # (well conditioned: u spans [−1, 1]).
-        gram, rhs = _normal_equations(t[lo : lo + width], x[lo : lo + width], centre, scale, p)
-        coef = _solve_spd(gram, rhs)
+        moments, rhs = np.empty(2 * p - 1), np.empty((p, d))
+        coef, low = np.empty((p, d)), np.empty((p, p))
+        _moments(t, x, lo, lo + width, centre, scale, p, moments, rhs)
+        _solve_hankel(moments, rhs, p, low, coef)
         for i in range(first, last):
             u = (t[i] - centre) / scale
             for j in range(d):
@@ -299,17 +301,38 @@ class CausalEstimator:
 
 
 @njit(cache=True)
-def _solve_spd(a, b):  # pragma: no cover - compiled
-    """Solve a x = b for a small symmetric positive definite a (Cholesky); b is (n, d)."""
-    n, d = b.shape
-    low = np.zeros((n, n))
+def _moments(ts, xs, lo, hi, origin, scale, p, moments, rhs):  # pragma: no cover - compiled
+    """The normal equations of a degree p − 1 polynomial in u = (t − origin) / scale over
+    rows lo:hi, into moments[:2p − 1] (Σ u^k: the Gram matrix is their Hankel matrix) and
+    rhs[:p] (Σ u^k x), in one pass."""
+    d = xs.shape[1]
+    for k in range(2 * p - 1):
+        moments[k] = 0.0
+    for k in range(p):
+        for j in range(d):
+            rhs[k, j] = 0.0
+    for i in range(lo, hi):
+        u = (ts[i] - origin) / scale
+        power = 1.0
+        for k in range(2 * p - 1):
+            moments[k] += power
+            if k < p:
+                for j in range(d):
+                    rhs[k, j] += power * xs[i, j]
+            power *= u
+
+
+@njit(cache=True)
+def _solve_hankel(moments, b, n, low, out):  # pragma: no cover - compiled
+    """Solve G x = b[:n] into out[:n] for the n × n SPD G[i, j] = moments[i + j] (Cholesky;
+    ``low`` is scratch of at least n × n)."""
+    d = b.shape[1]
     for i in range(n):
         for j in range(i + 1):
-            s = a[i, j]
+            s = moments[i + j]
             for k in range(j):
                 s -= low[i, k] * low[j, k]
             low[i, j] = np.sqrt(s) if i == j else s / low[j, j]
-    out = np.empty((n, d))
     for c in range(d):
         for i in range(n):
             s = b[i, c]
@@ -321,45 +344,39 @@ def _solve_spd(a, b):  # pragma: no cover - compiled
             for k in range(i + 1, n):
                 s -= low[k, i] * out[k, c]
             out[i, c] = s / low[i, i]
-    return out
 
 
 @njit(cache=True)
-def _normal_equations(ts, xs, origin, scale, p):  # pragma: no cover - compiled
-    """Normal equations of a degree p − 1 polynomial in u = (t − origin) / scale.
+def _fit_scratch(order, onset_order, d):  # pragma: no cover - compiled
+    """(moments, rhs, low, coef, line) for :func:`_fit_rows`."""
+    p = max(order, onset_order) + 1
+    return (
+        np.empty(2 * p - 1), np.empty((p, d)), np.empty((p, p)), np.empty((p, d)),
+        np.empty((p, d)),
+    )  # fmt: skip
 
-    The Gram matrix of the powers of u is the Hankel matrix of the moments
-    Σ u^k; both it and the right-hand sides Σ u^k x come from one pass.
-    """
-    n, d = xs.shape
-    moments = np.zeros(2 * p - 1)
-    rhs = np.zeros((p, d))
-    for i in range(n):
-        u = (ts[i] - origin) / scale
-        power = 1.0
-        for k in range(2 * p - 1):
-            moments[k] += power
-            if k < p:
-                for j in range(d):
-                    rhs[k, j] += power * xs[i, j]
-            power *= u
-    gram = np.empty((p, p))
-    for a in range(p):
-        for b in range(p):
-            gram[a, b] = moments[a + b]
-    return gram, rhs
+
+@njit(cache=True)
+def _fit_rows(ts, xs, lo, hi, order, onset_order, scratch):  # pragma: no cover - compiled
+    """Least-squares polynomials in (t − t_end) over rows lo:hi: coef (value, slope, …) and,
+    if onset_order differs, the onset fit ``line``, both in the scratch; allocates nothing."""
+    moments, rhs, low, coef, line = scratch
+    p = max(order, onset_order) + 1
+    _moments(ts, xs, lo, hi, ts[hi - 1], 1.0, p, moments, rhs)
+    _solve_hankel(moments, rhs, order + 1, low, coef)
+    if onset_order != order:
+        _solve_hankel(moments, rhs, onset_order + 1, low, line)
 
 
 @njit(cache=True)
 def _fit_at_end(ts, xs, order, onset_order):  # pragma: no cover - compiled
-    """Least-squares polynomials in (t − t_end): (value, slope) and the onset fit's slope."""
-    p = max(order, onset_order) + 1
-    gram, rhs = _normal_equations(ts, xs, ts[len(ts) - 1], 1.0, p)
-    coef = _solve_spd(gram[: order + 1, : order + 1], rhs[: order + 1])
+    """(value, slope) of the least-squares polynomial in (t − t_end), and the onset fit's slope."""
+    scratch = _fit_scratch(order, onset_order, xs.shape[1])
+    _fit_rows(ts, xs, 0, len(ts), order, onset_order, scratch)
+    coef, line = scratch[3], scratch[4]
     if onset_order == order:
-        return coef[0], coef[1], coef[1]
-    line = _solve_spd(gram[: onset_order + 1, : onset_order + 1], rhs[: onset_order + 1])
-    return coef[0], coef[1], line[1]
+        return coef[0].copy(), coef[1].copy(), coef[1].copy()
+    return coef[0].copy(), coef[1].copy(), line[1].copy()
 
 
 @njit(cache=True)
@@ -375,6 +392,8 @@ def causal_fits(ts, xs, window, order, onset_order, min_count, min_span):  # pra
     xh = np.full((n, d), np.nan)
     vh = np.full((n, d), np.nan)
     speed = np.zeros(n)
+    scratch = _fit_scratch(order, onset_order, d)
+    coef, line = scratch[3], scratch[4]
     lo = 0
     for i in range(n):
         cut = ts[i] - window - 1e-9
@@ -382,11 +401,15 @@ def causal_fits(ts, xs, window, order, onset_order, min_count, min_span):  # pra
             lo += 1
         if i + 1 - lo < min_count or ts[i] - ts[lo] < min_span:
             continue
-        value, slope, onset_slope = _fit_at_end(ts[lo : i + 1], xs[lo : i + 1], order, onset_order)
+        _fit_rows(ts, xs, lo, i + 1, order, onset_order, scratch)
         valid[i] = True
-        xh[i] = value
-        vh[i] = slope
-        speed[i] = np.sqrt(np.sum(onset_slope * onset_slope))
+        onset = line if onset_order != order else coef
+        speed2 = 0.0
+        for j in range(d):
+            xh[i, j] = coef[0, j]
+            vh[i, j] = coef[1, j]
+            speed2 += onset[1, j] * onset[1, j]
+        speed[i] = np.sqrt(speed2)
     return valid, xh, vh, speed
 
 
