@@ -3,10 +3,12 @@
 The recognizer advances 8 hypotheses (4 actions × 2 objects) one 10-ms step
 per observed sample. This kernel does a step for every hypothesis in one
 compiled call. It computes what :func:`clp.primitive.step` does with
-:func:`clp.learning.lwpr_forcing` as the forcing term, bit for bit: the same
-LWPR prediction (:meth:`clp.lwpr.LWPR.predict`, the same operations in the
-same order) and the same support, the largest activation of any trustworthy
-receptive field (:func:`clp.learning.activation_support`). The tests compare.
+:func:`clp.learning.lwpr_forcing` as the forcing term: LWPR's prediction
+(:meth:`clp.lwpr.LWPR.predict`: the same operations in the same order, but
+for the Gaussian activations' exponential, computed in vector instructions
+within 1 ulp of libm's) and the support, the largest activation of any
+trustworthy receptive field (:func:`clp.learning.activation_support`). The
+tests compare, and the recognizer's decisions and responses did not change.
 
 Forcing tables. Every model's trustworthy receptive fields (RFs) are copied
 once into one padded set of arrays (:func:`forcing_tables`): centres and
@@ -125,9 +127,9 @@ def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
     return tables
 
 
-# The handle (Forcing.handle): sizes, then the addresses of the arrays. As in
-# clp._lwpr_kernels, the compiled helpers rebuild views from the addresses, so that no
-# reference counting runs in the loops.
+# The handle (Workspace.handle): sizes, the addresses of the Forcing's arrays, then of the
+# workspace's blocks. As in clp._lwpr_kernels, the compiled helpers rebuild views from the
+# addresses, so that no reference counting runs in the loops.
 H_M, H_O, H_N, H_CAP, H_MCAP, H_NH = range(6)
 (
     H_COUNT, H_SCAN, H_METRIC, H_LINEAR, H_NORM_IN, H_NORM_OUT, H_KERNEL, H_DIAG, H_BOUND,

@@ -300,7 +300,7 @@ class CausalEstimator:
         self._t, self._x, self._lo, self._n = t_new, x_new, 0, keep
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _moments(ts, xs, lo, hi, origin, scale, p, moments, rhs):  # pragma: no cover - compiled
     """The normal equations of a degree p − 1 polynomial in u = (t − origin) / scale over
     rows lo:hi, into moments[:2p − 1] (Σ u^k: the Gram matrix is their Hankel matrix) and
@@ -314,15 +314,17 @@ def _moments(ts, xs, lo, hi, origin, scale, p, moments, rhs):  # pragma: no cove
     for i in range(lo, hi):
         u = (ts[i] - origin) / scale
         power = 1.0
-        for k in range(2 * p - 1):
+        for k in range(p):
             moments[k] += power
-            if k < p:
-                for j in range(d):
-                    rhs[k, j] += power * xs[i, j]
+            for j in range(d):
+                rhs[k, j] += power * xs[i, j]
+            power *= u
+        for k in range(p, 2 * p - 1):
+            moments[k] += power
             power *= u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _solve_hankel(moments, b, n, low, out):  # pragma: no cover - compiled
     """Solve G x = b[:n] into out[:n] for the n × n SPD G[i, j] = moments[i + j] (Cholesky;
     ``low`` is scratch of at least n × n)."""
@@ -356,7 +358,7 @@ def _fit_scratch(order, onset_order, d):  # pragma: no cover - compiled
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _fit_rows(ts, xs, lo, hi, order, onset_order, scratch):  # pragma: no cover - compiled
     """Least-squares polynomials in (t − t_end) over rows lo:hi: coef (value, slope, …) and,
     if onset_order differs, the onset fit ``line``, both in the scratch; allocates nothing."""
