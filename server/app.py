@@ -26,13 +26,13 @@ from starlette.routing import Match
 from clp.learning import ModelSet
 from server import openapi
 from server.catalogue import Catalogue
-from server.middleware import BodyLimit
+from server.middleware import BodyLimit, RecognizeFastPath
 from server.routers import models, pages, recognition, recordings, sessions
 from server.routers.deps import AppState
 from server.sessions import SessionManager
 from server.settings import Settings
 from server.uploads import UploadStore
-from server.workers import warm_up
+from server.workers import RecognitionWorkers, warm_up
 
 logger = logging.getLogger(__name__)
 
@@ -150,6 +150,11 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             headers["Allow"] = ", ".join(sorted(allowed))
         return JSONResponse({"detail": detail}, status_code=exc.status_code, headers=headers)
 
+    def running_workers() -> RecognitionWorkers | None:
+        state: AppState | None = app.state.clp
+        return None if state is None else state.workers
+
+    app.add_middleware(RecognizeFastPath, workers=running_workers)  # below the body limit
     app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:  # off by default: only pages of this origin call the API
         app.add_middleware(

@@ -1,13 +1,20 @@
-"""ASGI middleware of the app: the request-body size limit.
+"""ASGI middleware of the app: the request-body size limit, and the recognize fast path.
 
 A body over ``Settings.max_body_bytes`` gets a 413 naming the limit, whether
 it announces its length (``Content-Length``, refused before a byte of it is
 read) or arrives in chunks (refused as soon as the running count passes the
 limit), so an oversized upload is never buffered.
+
+``POST /api/recognize`` forwards the raw body to a recognition worker and
+returns the worker's bytes (``server.workers``); :class:`RecognizeFastPath`
+does that below the body limit (and CORS, when on) but above FastAPI's
+routing, dependencies and response classes, which added nothing to it but
+cost: 0.26 of the server process's 0.64 ms per request under 20 clients.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import orjson
@@ -109,3 +116,48 @@ class BodyLimit:
             }
         )
         await send({"type": "http.response.body", "body": body})
+
+
+class RecognizeFastPath:
+    """``POST /api/recognize`` straight to the recognition workers, when they run.
+
+    ``workers()`` returns the running ``RecognitionWorkers`` or None (starting, shutting
+    down, or recognition inline): then the request goes on to the FastAPI route, which
+    answers the same way (and documents the endpoint).
+    """
+
+    def __init__(self, app: Any, workers: Callable[[], Any]) -> None:
+        self.app = app
+        self.workers = workers
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        pool = None
+        if (
+            scope["type"] == "http"
+            and scope["method"] == "POST"
+            and scope["path"] == "/api/recognize"
+        ):
+            pool = self.workers()
+        if pool is None:
+            await self.app(scope, receive, send)
+            return
+        chunks = []
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return  # the client left: nobody to answer
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        status, content = await pool.recognize(b"".join(chunks))
+        await send(
+            {
+                "type": "http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-length", str(len(content)).encode()),
+                    (b"content-type", b"application/json"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": content})
