@@ -7,6 +7,7 @@ plain numpy arrays to ``clp``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
@@ -173,8 +174,9 @@ class RecognizeRequest(BaseModel):
     def arrays(self) -> tuple[Array, Array, dict[str, Array]]:
         """(t (n,), wrist (n, 3) with NaN rows where not seen, objects name → (3,))."""
         t = np.asarray(self.t, dtype=float)
-        gap = [math.nan] * 3
-        wrist = np.array([gap if w is None else w for w in self.wrist], dtype=float)
+        gap = (math.nan,) * 3
+        samples = itertools.chain.from_iterable(gap if w is None else w for w in self.wrist)
+        wrist = np.fromiter(samples, float, count=3 * len(self.wrist)).reshape(-1, 3)
         objects = {k: np.asarray(v, dtype=float) for k, v in self.objects.items()}
         return t, wrist, objects
 
