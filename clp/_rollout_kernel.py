@@ -26,7 +26,9 @@ nor for the support (w ≤ support_low). While the state x stays within
 λ_max ‖x − a‖² for full metrics), only those candidates are evaluated: by the
 triangle inequality in each RF's metric, √q_k(x) ≥ √q_k(a) − r, so no other
 RF can come within q_track. Once the state leaves, all RFs are scanned again
-and the anchor moves there. Small relative margins (1e-9) cover rounding. The
+and the anchor moves there. Small relative margins (1e-9) cover rounding (for
+full metrics as long as ε · cond(D_k) is far below 1e-9; LWPR's metrics are
+near-diagonal). A slot's candidates serve only the model that made them. The
 result is exactly that of scanning every RF at every step.
 """
 
@@ -136,7 +138,8 @@ H_M, H_O, H_N, H_CAP, H_MCAP, H_NH = range(6)
     H_LIMITS,
 ) = range(6, 16)  # fmt: skip
 H_INTS, H_FLOATS, H_VALID = range(16, 19)  # a Workspace's blocks
-L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF = range(5)
+L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF, L_LO, L_HI = range(7)
+N_LIMITS = 7
 
 _HELPER = dict(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
 _vp = _k._voidptr
@@ -189,11 +192,11 @@ def _bound(h):
 
 @njit(**_HELPER)
 def _lim(h):
-    return carray(_vp(h[H_LIMITS]), (h[H_M], 5), np.float64)
+    return carray(_vp(h[H_LIMITS]), (h[H_M], N_LIMITS), np.float64)
 
 
 # A Workspace's int64 block: cand (NH, O, CAP), n_cand (NH, O), idx (CAP), bits (CAP);
-# its float64 block: anchor (NH, O, N), q, qc, ws, ys (CAP each), xn (N); valid (NH, O).
+# its float64 block: anchor (NH, O, N), q, qc, ws, ys (CAP each), xn (N); valid (NH, O) int64.
 @njit(**_HELPER)
 def _cand(h):
     return carray(_vp(h[H_INTS]), (h[H_NH], h[H_O], h[H_CAP]), np.int64)
@@ -244,7 +247,8 @@ def _xn(h):
 
 @njit(**_HELPER)
 def _valid(h):
-    return carray(_vp(h[H_VALID]), (h[H_NH], h[H_O]), np.bool_)
+    """1 + the model whose candidates a (hypothesis, output) slot holds; 0: none."""
+    return carray(_vp(h[H_VALID]), (h[H_NH], h[H_O]), np.int64)
 
 
 @njit(**_HELPER)
@@ -362,8 +366,9 @@ def _scan(h, m, o):  # pragma: no cover - compiled
 
 @njit(inline="always", **_HELPER)
 def _output(h, i, m, o):  # pragma: no cover - compiled
-    """LWPR's prediction of output o for hypothesis i at xn, and the smallest q of any RF of
-    that output if it is within q_track (else inf: the support is 0 there)."""
+    """LWPR's prediction of output o for hypothesis i at xn, the smallest q of any RF of that
+    output if it is within q_track (else inf: the support is 0 there), and whether every RF
+    was scanned (rather than the slot's candidates)."""
     cand, n_cand, anchor, valid = _cand(h), _n_cand(h), _anchor(h), _valid(h)
     lim, bound, xn = _lim(h), _bound(h), _xn(h)
     q, qc, ws, ys, idx = _vec(h, 0), _vec(h, 1), _vec(h, 2), _vec(h, 3), _idx(h)
@@ -372,7 +377,8 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
     for j in range(nz):
         e = xn[j] - anchor[i, o, j]
         moved += bound[m, o, j] * e * e
-    if valid[i, o] and moved <= lim[m, L_MOVE]:
+    scanned = not (valid[i, o] == m + 1 and moved <= lim[m, L_MOVE])
+    if not scanned:
         nc = n_cand[i, o]
         if nz == 6 and _diag(h)[m]:
             x0, x1, x2, x3, x4, x5 = xn[0], xn[1], xn[2], xn[3], xn[4], xn[5]
@@ -391,7 +397,7 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
         n_cand[i, o] = nc
         for j in range(nz):
             anchor[i, o, j] = xn[j]
-        valid[i, o] = True
+        valid[i, o] = m + 1
         for a in range(nc):
             qc[a] = q[cand[i, o, a]]
     # the candidates within q_far, in the RFs' order (the prediction's order of summation)
@@ -437,20 +443,24 @@ def _output(h, i, m, o):  # pragma: no cover - compiled
             yp += w * ys[a]
             sum_w += w
     f = (yp / sum_w) * _norm_out(h)[m, o] if sum_w > 0.0 else 0.0
-    return f, q_min if q_min <= q_track else np.inf
+    return f, q_min if q_min <= q_track else np.inf, scanned
 
 
 @njit(**_HELPER)
-def _support(q_min, sup_lo, sup_hi):
+def _support(h, m, q_min):
+    """The support ramp (lwpr_forcing's) at the largest activation exp(−q_min / 2)."""
+    lim = _lim(h)
+    lo, hi = lim[m, L_LO], lim[m, L_HI]
     w = np.exp(-0.5 * q_min) if q_min < np.inf else 0.0
-    s = (w - sup_lo) / (sup_hi - sup_lo)
+    s = (w - lo) / (hi - lo)
     return min(max(s, 0.0), 1.0)
 
 
 @njit(cache=True, error_model="numpy")
-def limits(kernel, cutoff, sup_lo, reach):  # pragma: no cover - compiled
-    """Per model (M, 5): q_far, q_track, the candidates' bound, the anchor's, the cutoff."""
-    out = np.empty((kernel.shape[0], 5))
+def limits(kernel, cutoff, sup_lo, sup_hi, reach):  # pragma: no cover - compiled
+    """Per model (M, 7): q_far, q_track, the candidates' bound, the anchor's, the cutoff, and
+    the support ramp (support_low, support_high)."""
+    out = np.empty((kernel.shape[0], N_LIMITS))
     q_sup = -2.0 * np.log(sup_lo) * (1.0 + 1e-9) if sup_lo > 0.0 else np.inf
     for m in range(kernel.shape[0]):
         q_far = _k._q_beyond(cutoff, kernel[m])
@@ -460,7 +470,38 @@ def limits(kernel, cutoff, sup_lo, reach):  # pragma: no cover - compiled
         out[m, L_KEEP] = ((np.sqrt(q_track) + reach) * (1.0 + 1e-9)) ** 2
         out[m, L_MOVE] = reach * reach * (1.0 - 1e-9)
         out[m, L_CUTOFF] = cutoff
+        out[m, L_LO] = sup_lo
+        out[m, L_HI] = sup_hi
     return out
+
+
+def _check_tables(tables: ForcingTables) -> None:
+    """The dtypes and shapes the compiled kernels assume (they read raw addresses)."""
+    n_models, n_out, _, n, cap = tables.scan.shape
+    expected = {
+        "count": (np.int64, (n_models, n_out)),
+        "scan": (np.float64, (n_models, n_out, 2, n, cap)),
+        "metric": (np.float64, (n_models, n_out, tables.metric.shape[2], n, n)),
+        "linear": (np.float64, (n_models, n_out, cap, 2 * n + 1)),
+        "norm_in": (np.float64, (n_models, n)),
+        "norm_out": (np.float64, (n_models, n_out)),
+        "kernel": (np.int64, (n_models,)),
+        "diag": (np.bool_, (n_models,)),
+        "bound": (np.float64, (n_models, n_out, n)),
+    }
+    for name, (dtype, shape) in expected.items():
+        a = getattr(tables, name)
+        if a.dtype != dtype or a.shape != shape or not a.flags.c_contiguous:
+            raise ValueError(
+                f"tables.{name} is {a.dtype} {a.shape}, expected C-contiguous "
+                f"{np.dtype(dtype)} {shape}"
+            )
+    if tables.metric.shape[2] not in (0, cap) or (
+        tables.metric.shape[2] == 0 and not tables.diag.all()
+    ):
+        raise ValueError("tables.metric must hold every RF's D when a model is not diagonal")
+    if np.any(tables.count > cap) or np.any(tables.count < 0):
+        raise ValueError("tables.count exceeds the tables' capacity")
 
 
 class Forcing:
@@ -483,11 +524,14 @@ class Forcing:
             raise ValueError(f"need 0 <= support_low < support_high <= 1, got {support}")
         if not reach >= 0.0:
             raise ValueError(f"reach must be >= 0, got {reach}")
+        _check_tables(tables)
         self.tables = tables
         self.support = (float(support[0]), float(support[1]))
+        self.scans = 0
+        """After a call: how many (row, output) pairs scanned every RF."""
         self._arrays = (
-            *(np.ascontiguousarray(a) for a in tables),
-            limits(tables.kernel, float(cutoff), self.support[0], float(reach)),
+            *tables,
+            limits(tables.kernel, float(cutoff), *self.support, float(reach)),
         )
         n_models, n_out, _, n, cap = tables.scan.shape
         self._sizes = (n_models, n_out, n, cap, tables.metric.shape[2])
@@ -497,12 +541,16 @@ class Forcing:
         """Candidates and scratch vectors for stepping ``n_hypotheses`` hypotheses."""
         return Workspace(self, n_hypotheses)
 
-    def __call__(self, m: int, Z: NDArray, path: bool = False) -> tuple[NDArray, NDArray]:
+    def __call__(
+        self, m: int, Z: NDArray, path: bool = False, workspace: Workspace | None = None
+    ) -> tuple[NDArray, NDArray]:
         """(f (n, d), support (n,)) of model m at the goal-centred states Z, (n, 2d).
 
-        With ``path`` the rows are successive states of one hypothesis, evaluated with
-        its candidates as :func:`clp_steps` does; otherwise every RF is scanned at every
-        row. The results are the same.
+        With ``path`` the rows are successive states of one hypothesis (slot 0 of
+        ``workspace``, a new one by default), evaluated with its candidates as
+        :func:`clp_steps` does; otherwise every RF is scanned at every row. The results are
+        the same. :attr:`scans` is then the number of (row, output) pairs that scanned
+        every RF.
         """
         Z = np.ascontiguousarray(Z, dtype=float)
         n_models, n_out, _, n, _ = self.tables.scan.shape
@@ -512,8 +560,8 @@ class Forcing:
             raise ValueError(f"model {m} does not exist (there are {n_models})")
         F = np.empty((Z.shape[0], n_out))
         S = np.empty(Z.shape[0])
-        work = self.workspace(1)
-        forcing_rows(work.handle, m, Z, *self.support, path, F, S)
+        work = self.workspace(1) if workspace is None else workspace
+        self.scans = forcing_rows(work.handle, m, Z, path, F, S)
         return F, S
 
 
@@ -521,8 +569,9 @@ class Workspace:
     """Each hypothesis' candidates and the kernels' scratch vectors, in three blocks, and
     the :attr:`handle` :func:`clp_steps` reads them and the :class:`Forcing` through.
 
-    Any state of the candidates is correct: a stale or distant anchor only means a scan.
-    The object must outlive every use of its handle.
+    Any state of the candidates is correct: a slot's list is used only for the model that
+    made it and near its anchor, otherwise every RF is scanned. The object must outlive
+    every use of its handle.
     """
 
     def __init__(self, forcing: Forcing, n_hypotheses: int) -> None:
@@ -531,45 +580,48 @@ class Workspace:
         self._forcing = forcing  # keeps the tables alive
         self._ints = np.empty(nh * n_out * (cap + 1) + 2 * cap, dtype=np.int64)
         self._floats = np.empty(nh * n_out * n + 4 * cap + n)
-        self._valid = np.zeros(nh * n_out, dtype=np.bool_)
+        self._valid = np.zeros(nh * n_out, dtype=np.int64)
         self.handle = (
             *forcing._sizes, nh, *forcing._addresses,
             self._ints.ctypes.data, self._floats.ctypes.data, self._valid.ctypes.data,
         )  # fmt: skip
 
     def reset(self) -> None:
-        """Forget every candidate list (never needed for correctness)."""
-        self._valid[:] = False
+        """Forget every candidate list (not needed for correctness)."""
+        self._valid[:] = 0
 
 
 @njit(cache=True, error_model="numpy")
-def forcing_rows(h, m, Z, sup_lo, sup_hi, path, F, S):  # pragma: no cover - compiled
+def forcing_rows(h, m, Z, path, F, S):  # pragma: no cover - compiled
     """f and the support of model m for each row of Z into F and S (as hypothesis 0, its
-    candidates kept from row to row with ``path``)."""
+    candidates kept from row to row with ``path``); returns how many (row, output) pairs
+    scanned every RF."""
     xn, norm_in, valid = _xn(h), _norm_in(h), _valid(h)
+    scans = 0
     for r in range(Z.shape[0]):
         for j in range(h[H_N]):
             xn[j] = Z[r, j] / norm_in[m, j]
         q_min = np.inf
         for o in range(h[H_O]):
             if not path:
-                valid[0, o] = False
-            F[r, o], q_o = _output(h, 0, m, o)
+                valid[0, o] = 0
+            F[r, o], q_o, scanned = _output(h, 0, m, o)
             q_min = min(q_min, q_o)
-        S[r] = _support(q_min, sup_lo, sup_hi)
+            scans += scanned
+        S[r] = _support(h, m, q_min)
+    return scans
 
 
 @njit(cache=True, error_model="numpy")
-def clp_steps(n_steps, x, v, g, pen, model_of, h, sup_lo, sup_hi, prim, out):  # pragma: no cover
+def clp_steps(n_steps, x, v, g, pen, model_of, h, prim, out):  # pragma: no cover - compiled
     """Advance hypotheses ``n_steps`` steps of semi-implicit Euler, in place.
 
     Args:
         x, v, g: positions, velocities, goals, shape (n, d); x, v updated.
         pen: ∫h dt per hypothesis, shape (n,); updated.
         model_of: index of each hypothesis' forcing model, shape (n,).
-        h: :attr:`Workspace.handle` for at least n hypotheses; its candidates are updated.
-        sup_lo, sup_hi: support ramp (activation where f starts / is fully on), as given
-            to the :class:`Forcing`.
+        h: :attr:`Workspace.handle` for at least n hypotheses of d-dimensional models (2d
+            inputs, d outputs); its candidates are updated.
         prim: (K, D, p0, p1, p2, length_scale, goal_radius · length_scale, dt).
         out: positions after each step, shape (n_steps, n, d).
     """
@@ -577,6 +629,11 @@ def clp_steps(n_steps, x, v, g, pen, model_of, h, sup_lo, sup_hi, prim, out):  #
     k_spring, damping, p0, p1, p2, ell, eps, dt = (
         prim[0], prim[1], prim[2], prim[3], prim[4], prim[5], prim[6], prim[7]
     )  # fmt: skip
+    if n > h[H_NH] or h[H_N] != 2 * d or h[H_O] != d or out.shape[0] < n_steps:
+        raise ValueError("the states do not fit the workspace (hypotheses or dimensions)")
+    for i in range(n):
+        if not 0 <= model_of[i] < h[H_M]:
+            raise ValueError("model_of names a model the workspace does not have")
     xn, norm_in = _xn(h), _norm_in(h)
     f = np.empty((n, d))
     support = np.empty(n)
@@ -588,9 +645,9 @@ def clp_steps(n_steps, x, v, g, pen, model_of, h, sup_lo, sup_hi, prim, out):  #
                 xn[d + j] = v[i, j] / norm_in[m, d + j]
             q_min = np.inf
             for o in range(h[H_O]):
-                f[i, o], q_o = _output(h, i, m, o)
+                f[i, o], q_o, _ = _output(h, i, m, o)
                 q_min = min(q_min, q_o)
-            support[i] = _support(q_min, sup_lo, sup_hi)
+            support[i] = _support(h, m, q_min)
         for i in range(n):
             dist2 = 0.0
             radial = 0.0

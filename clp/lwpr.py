@@ -458,7 +458,7 @@ class LWPR:
             linear = a["pc_linear"][d, :count]
             out.append(
                 LocalModels(
-                    centre=np.ascontiguousarray(a["pc_scan"][0, d, :, :count].T),
+                    centre=a["pc_scan"][0, d, :, :count].T.copy(),
                     metric=a["mat"][_k.MAT_D, d, index].copy(),
                     slope=linear[:, :n].copy(),
                     mean=linear[:, n : 2 * n].copy(),

@@ -478,12 +478,11 @@ class _RolloutEngine:
         self._models = models  # the tables are valid while the models live unchanged
         self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
         tr = model_set.training
-        self._lo, self._hi = float(tr.support_low), float(tr.support_high)
         forcing = _forcing(
             models,
             tuple(m.n_data for m in models),
             float(models[0].config.predict_cutoff),
-            (self._lo, self._hi),
+            (float(tr.support_low), float(tr.support_high)),
         )
         self._work = forcing.workspace(len(actions_of))
         p = model_set.primitive
@@ -500,7 +499,7 @@ class _RolloutEngine:
             out = np.empty((n_steps, *state.x.shape))
         clp_steps(
             n_steps, state.x, state.v, state.g, state.penalty_integral, self._model_of,
-            self._work.handle, self._lo, self._hi, self._prim, out,
+            self._work.handle, self._prim, out,
         )  # fmt: skip
         return out
 

@@ -87,8 +87,6 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             state.scene = SceneServer(settings, manager, catalogue)
             state.scene.start()
         if settings.recognize_workers > 0:
-            from server.workers import RecognitionWorkers
-
             state.workers = await RecognitionWorkers.start(
                 ms, settings.recognize_workers, state.limits, settings.recognize_timeout_s
             )

@@ -132,12 +132,12 @@ class RecognizeFastPath:
 
     async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
         pool = None
-        if (
-            scope["type"] == "http"
-            and scope["method"] == "POST"
-            and scope["path"] == "/api/recognize"
-        ):
-            pool = self.workers()
+        if scope["type"] == "http" and scope["method"] == "POST":
+            path, root = scope["path"], scope.get("root_path", "")
+            if root and path.startswith(root):
+                path = path[len(root) :]  # as Starlette's routing matches it
+            if path == "/api/recognize":
+                pool = self.workers()
         if pool is None:
             await self.app(scope, receive, send)
             return

@@ -32,15 +32,11 @@ async def recognize_trajectory(request: Request, state: State) -> Response:
     rs_top2 ever exceeded Υ), the eight recognition signals after every sample
     and the hypotheses' mental simulations from the onset.
 
-    The body goes to a recognition worker process unparsed: it validates it
-    (a 422 names the field, as FastAPI's own validation would) and returns
-    the response's bytes.
+    While recognition workers run, ``server.middleware.RecognizeFastPath``
+    relays the raw body to one of them before this route is reached (they
+    validate it the same way); this route answers otherwise (``recognize_workers
+    = 0``), in the thread pool, and documents the endpoint.
     """
     body = await request.body()
-    if state.workers is not None:
-        status, content = await state.workers.recognize(body)
-    else:
-        status, content = await run_in_threadpool(
-            handle_recognize, state.model_set, body, state.limits
-        )
+    status, content = await run_in_threadpool(handle_recognize, state.model_set, body, state.limits)
     return Response(content, status_code=status, media_type="application/json")

@@ -80,11 +80,44 @@ def test_candidates_change_nothing(case, reach):
     model = trained(**CASES[case], seed=3)
     tables = forcing_tables([model])
     forcing = Forcing(tables, model.config.predict_cutoff, SUPPORT, reach=reach)
+    n_out = model.config.n_out
     for step in (0.003, 0.03, 0.3):
         Z = states(model, 300, seed=4, step=step)
-        (f_path, s_path), (f_scan, s_scan) = forcing(0, Z, path=True), forcing(0, Z)
+        f_path, s_path = forcing(0, Z, path=True)
+        path_scans = forcing.scans
+        f_scan, s_scan = forcing(0, Z)
         np.testing.assert_array_equal(f_path, f_scan)
         np.testing.assert_array_equal(s_path, s_scan)
+        assert forcing.scans == 300 * n_out
+        if step == 0.003 and reach >= REACH:
+            # the candidates were used, not rescanned (only after the walk's jumps and drifts)
+            assert path_scans < 0.2 * 300 * n_out, path_scans
+
+
+def test_a_slot_serves_only_the_model_that_made_its_candidates():
+    a, b = trained(6, 3, seed=9), trained(6, 3, seed=10, init_D=40.0)
+    forcing = Forcing(forcing_tables([a, b]), 0.001, SUPPORT)
+    work = forcing.workspace(1)
+    Z = states(a, 40, seed=11, step=0.003)
+    forcing(0, Z, path=True, workspace=work)
+    f, s = forcing(1, Z, path=True, workspace=work)  # the same slot, near the same anchor
+    np.testing.assert_allclose(f, b.predict_batch(Z), rtol=1e-13, atol=1e-15)
+    np.testing.assert_array_equal(f, forcing(1, Z)[0])
+
+
+def test_mixed_metrics_and_no_cutoffs():
+    diagonal, full = trained(6, 3, seed=12), trained(6, 3, seed=13, diag_only=False)
+    tables = forcing_tables([diagonal, full])
+    assert tables.metric.shape[2] == tables.scan.shape[4]
+    for cutoff, support in ((0.001, SUPPORT), (0.0, (0.0, 0.2))):
+        forcing = Forcing(tables, cutoff, support)
+        for m, model in enumerate((diagonal, full)):
+            Z = states(model, 200, seed=14, step=0.02)
+            f, s = forcing(m, Z, path=True)
+            np.testing.assert_allclose(f, model.predict_batch(Z, cutoff), rtol=1e-12, atol=1e-14)
+            lo, hi = support
+            s_ref = np.clip((activation_support(model)(Z) - lo) / (hi - lo), 0, 1)
+            np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-12)
 
 
 def test_tables_hold_every_model_and_validate():
@@ -122,6 +155,15 @@ def test_the_vectorised_exponential_is_within_one_ulp_of_libms():
     ulp = np.abs(w - exact) / np.spacing(exact)
     assert ulp.max() <= 1.0
     assert w[200_001 + 100_001] == 1.0  # exp(0)
-    # beyond e^-708 (subnormal results) and at infinity, libm's values exactly
+    # distances past 1416 (a cutoff below e^-708): libm's exp for every value, as a
+    # polynomial with a subnormal 2^k would be wrong there
     tail = np.array([1416.0, 1417.0, 1480.0, 1489.0, 1600.0, np.inf, 0.5])
     np.testing.assert_array_equal(gaussian_activation(tail), [math.exp(-0.5 * v) for v in tail])
+
+
+def test_tables_are_checked_before_their_addresses_are_used():
+    tables = forcing_tables([trained(6, 3, seed=15)])
+    with pytest.raises(ValueError, match=r"tables.kernel is int32"):
+        Forcing(tables._replace(kernel=tables.kernel.astype(np.int32)), 0.001, SUPPORT)
+    with pytest.raises(ValueError, match="capacity"):
+        Forcing(tables._replace(count=tables.count + 10_000), 0.001, SUPPORT)

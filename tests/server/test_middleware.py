@@ -61,6 +61,10 @@ def test_it_forwards_the_whole_body_and_returns_the_workers_bytes():
         run(fast, {**scope, "method": method, "path": path}, [])
     run(RecognizeFastPath(app, lambda: None), scope, [])
     assert inner == ["/api/recognize", "/api/x", "/api/recognize"] and len(pool.bodies) == 1
+    # behind a root path, as Starlette's routing matches it
+    mounted = {**scope, "path": "/clp/api/recognize", "root_path": "/clp"}
+    run(fast, mounted, [{"type": "http.request", "body": b"{}"}])
+    assert pool.bodies[-1] == b"{}" and len(inner) == 3
 
 
 def test_through_the_workers_the_answers_are_the_routes(make_client, recognized_right):
