@@ -135,25 +135,25 @@ class _Connection:
             self.writer = None
 
 
+def proc_stat(pid: int) -> tuple[int, float]:
+    """(parent pid, CPU seconds user + system) of ``pid``, from ``/proc/<pid>/stat``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _cpu_seconds(pid: int) -> dict[str, float]:
     """CPU time (user + system, s) of process ``pid``, of its child processes
     together, and of this process."""
-    tick = os.sysconf("SC_CLK_TCK")
-
-    def stat(p: int) -> tuple[int, float]:
-        fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
-        return int(fields[1]), (int(fields[11]) + int(fields[12])) / tick
-
     children = 0.0
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                parent, cpu = stat(int(entry.name))
+                parent, cpu = proc_stat(int(entry.name))
             except (OSError, IndexError, ValueError):
                 continue  # gone meanwhile
             children += cpu if parent == pid else 0.0
     own = os.times()
-    return {"server": stat(pid)[1], "workers": children, "client": own.user + own.system}
+    return {"server": proc_stat(pid)[1], "workers": children, "client": own.user + own.system}
 
 
 async def _load(

@@ -57,7 +57,13 @@ from typing import Any
 import httpx
 import numpy as np
 
-from server.bench.server import _camera_message, start_server, stop_server, viser_payload
+from server.bench.server import (
+    _camera_message,
+    proc_stat,
+    start_server,
+    stop_server,
+    viser_payload,
+)
 from server.settings import REPO
 
 #: Metrics sampled from /proc and /api/health, in report order.
@@ -101,19 +107,13 @@ def _status_kb(pid: int, key: str) -> int:
     raise KeyError(key)
 
 
-def _stat(pid: int) -> tuple[int, float]:
-    """(parent pid, CPU seconds user + system) of ``pid``."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return int(fields[1]), (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` (children, their children, ...)."""
     parents: dict[int, list[int]] = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
             try:
-                parent, _ = _stat(int(entry.name))
+                parent, _ = proc_stat(int(entry.name))
             except (OSError, IndexError, ValueError):
                 continue  # gone meanwhile
             parents.setdefault(parent, []).append(int(entry.name))
@@ -144,7 +144,7 @@ def process_sample(pid: int) -> dict[str, Any]:
     for child in descendants(pid):
         try:
             children_rss += _status_kb(child, "VmRSS") / 1024
-            children_cpu += _stat(child)[1]
+            children_cpu += proc_stat(child)[1]
             children += 1
         except (OSError, KeyError, IndexError, ValueError):
             continue  # gone, or a zombie without VmRSS
@@ -154,7 +154,7 @@ def process_sample(pid: int) -> dict[str, Any]:
         "threads": len(os.listdir(f"/proc/{pid}/task")),
         "fds": len(os.listdir(f"/proc/{pid}/fd")),
         "children": children,
-        "cpu_s": round(_stat(pid)[1], 2),
+        "cpu_s": round(proc_stat(pid)[1], 2),
         "children_cpu_s": round(children_cpu, 2),
         "thread_names": thread_names(pid),
     }

@@ -18,6 +18,7 @@ import pytest
 
 from clp.model_io import save_model_set
 from clp.recordings import Recording, format_recording, parse_recording, read_recording
+from server.bench.server import stop_server
 from server.live import free_port
 from server.scene import ClientView
 from server.settings import REPO
@@ -381,16 +382,6 @@ def start_server(env: dict[str, str], log: Path) -> tuple[subprocess.Popen, str]
         time.sleep(0.2)
 
 
-def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
-
-
 def test_a_server_killed_mid_upload_keeps_the_stored_ones_and_no_partial_file(
     tmp_path, small_model_set
 ):
@@ -432,7 +423,7 @@ def test_a_server_killed_mid_upload_keeps_the_stored_ones_and_no_partial_file(
             proc.send_signal(signal.SIGKILL)
             proc.wait(10)
     finally:
-        stop(proc)
+        stop_server(proc)
     proc, url = start_server(env, log)
     try:
         listed = httpx.get(url + "api/recordings", params={"split": "upload"}).json()
@@ -441,4 +432,4 @@ def test_a_server_killed_mid_upload_keeps_the_stored_ones_and_no_partial_file(
         for name, data in stored.items():
             assert parse_recording(data.decode(), name).n_samples == 200
     finally:
-        stop(proc)
+        stop_server(proc)
