@@ -475,7 +475,6 @@ class _RolloutEngine:
 
     def __init__(self, model_set: ModelSet, actions_of: Sequence[str]) -> None:
         models = tuple(model_set.models[a].forcing_model for a in model_set.actions)
-        self._models = models  # the tables are valid while the models live unchanged
         self._model_of = np.array([model_set.actions.index(a) for a in actions_of], dtype=np.int64)
         tr = model_set.training
         forcing = _forcing(
