@@ -15,12 +15,19 @@ generator does not share the server's interpreter), then
    (a WebSocket client that reads every scene message), replaying test
    recordings back to back for ``--seconds``: the share of late ticks of its
    100-Hz loop (target ≤ 1 %).
+
+Before and after the REST runs it also times the same requests in its own
+process, one at a time (``reference``: CPU per request with nothing else
+running). The figures under load depend on how fast the machine is at the
+time; this reference says how fast that was, so that runs made at different
+times can be compared.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import os
 import re
@@ -35,6 +42,7 @@ import httpx
 import numpy as np
 import uvloop
 
+from clp.learning import ModelSet
 from server.live import free_port
 from server.settings import REPO
 
@@ -54,6 +62,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
     parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
     parser.add_argument("--json", action="store_true")
+
+
+def reference_ms(model_set: ModelSet, bodies: list[bytes], passes: int = 3) -> float:
+    """CPU (ms) per request of answering ``bodies`` in this process, one at a time: the
+    median over ``passes`` passes (after one untimed pass that loads the compiled kernels)."""
+    from server.settings import Settings
+    from server.workers import handle_recognize, request_limits
+
+    settings = Settings()
+    limits = request_limits(model_set, settings.max_request_samples, settings.max_trajectory_s)
+    for body in bodies:
+        handle_recognize(model_set, body, limits)
+    per_pass = []
+    gc.collect()
+    gc.freeze()  # as a worker does (server.workers): collections skip the models' heap
+    try:
+        for _ in range(passes):
+            t0 = time.process_time()
+            for body in bodies:
+                handle_recognize(model_set, body, limits)
+            per_pass.append((time.process_time() - t0) / len(bodies))
+    finally:
+        gc.unfreeze()
+    return round(1e3 * float(np.median(per_pass)), 2)
 
 
 def _trajectories(dataset: str) -> list[bytes]:
@@ -371,7 +403,7 @@ def stop_server(server: subprocess.Popen[bytes]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from clp.model_io import model_set_exists
+    from clp.model_io import load_model_set, model_set_exists
     from server.commands.core import train_with_progress
 
     if not model_set_exists(args.models):
@@ -381,6 +413,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if not args.skip_rest:
             bodies = _trajectories(args.dataset)
+            model_set = load_model_set(args.models)
+            reference = {"before_ms": reference_ms(model_set, bodies)}
             runs = {"recognize": 0.0}
             if args.interval > 0:
                 runs["recognize_paced"] = args.interval
@@ -404,6 +438,8 @@ def run(args: argparse.Namespace) -> int:
                         k: round(1e3 * v / ms.size, 2) for k, v in run_["cpu"].items()
                     },
                 }
+            reference["after_ms"] = reference_ms(model_set, bodies)
+            out["reference"] = {"cpu_ms_per_request": reference}
         if not args.skip_loop:
             out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
     finally:
@@ -433,6 +469,12 @@ def run(args: argparse.Namespace) -> int:
                 f"  CPU per request: server process {cpu['server']} ms, recognition workers "
                 f"{cpu['workers']} ms, load generator {cpu['client']} ms"
             )
+    if "reference" in out:
+        ref = out["reference"]["cpu_ms_per_request"]
+        print(
+            f"  reference (the same requests in one process, one at a time): "
+            f"{ref['before_ms']} ms of CPU per request before, {ref['after_ms']} ms after"
+        )
     if "game_loop" in out:
         g = out["game_loop"]
         print(

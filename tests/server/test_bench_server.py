@@ -8,7 +8,7 @@ import os
 
 import pytest
 
-from server.bench.server import _Connection, _cpu_seconds, _load
+from server.bench.server import _Connection, _cpu_seconds, _load, reference_ms
 from server.live import LiveServer
 from server.settings import Settings
 from tests.server.conftest import body_of
@@ -58,3 +58,9 @@ def test_cpu_seconds_of_this_process_grow():
     before = _cpu_seconds(os.getpid())["server"]
     sum(i * i for i in range(2_000_000))
     assert _cpu_seconds(os.getpid())["server"] > before
+
+
+def test_the_reference_times_requests_in_this_process(model_set, paper_test):
+    bodies = [json.dumps(body_of(rec)).encode() for rec in paper_test[:3]]
+    ms = reference_ms(model_set, bodies, passes=2)
+    assert 0.1 < ms < 1000  # milliseconds of CPU per request, measured
