@@ -301,17 +301,11 @@ def support_table(model: LWPR) -> tuple[Array, Array, bool, Array]:
 
 @functools.lru_cache(maxsize=64)
 def _support_table(model: LWPR, n_data: int) -> tuple[Array, Array, bool, Array]:
-    state = model.to_state()
-    counts = state["model.num_rfs"]
-    centres, metrics = [], []
-    for out, n_rf in enumerate(counts):
-        ok = state["rf.trustworthy"][out, :n_rf].astype(bool)
-        centres.append(state["rf.c"][out, :n_rf][ok])
-        metrics.append(state["rf.D"][out, :n_rf][ok])
-    c = np.ascontiguousarray(np.concatenate(centres))
-    d = np.ascontiguousarray(np.concatenate(metrics))
+    local = model.local_models()
+    c = np.ascontiguousarray(np.concatenate([lm.centre for lm in local]))
+    d = np.ascontiguousarray(np.concatenate([lm.metric for lm in local]))
     diag = bool(np.all(d == d * np.eye(d.shape[-1])))
-    return c, d, diag, np.ascontiguousarray(state["config.norm_in"], dtype=float)
+    return c, d, diag, np.asarray(model.config.norm_in, dtype=float)
 
 
 def activation_support(model: LWPR) -> Callable[[Array], Array]:
