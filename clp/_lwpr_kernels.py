@@ -45,6 +45,7 @@ project's 2-core machine; later processes load the cache.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import carray, njit, types
@@ -123,7 +124,9 @@ def make_handle(n: int, n_out: int, capacity: int, arrays: dict[str, np.ndarray]
     return (n, n_out, capacity, *addresses)
 
 
-_HELPER = dict(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_HELPER: dict[str, Any] = dict(
+    cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+)
 
 
 @intrinsic

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import carray, njit
@@ -57,7 +57,7 @@ class ForcingTables(NamedTuple):
     M models, O outputs, N inputs (normalised units, as :class:`clp.lwpr.LocalModels`).
     """
 
-    count: NDArray[np.int64]
+    counts: NDArray[np.int64]
     """Number of RFs, (M, O)."""
     scan: NDArray[np.float64]
     """Centres and diag(D), field by field over the RFs: (M, O, 2, N, cap)."""
@@ -94,7 +94,7 @@ def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
     cap = max(1, max(len(lm.beta0) for per_model in local for lm in per_model))
     n_models = len(models)
     diag = np.array([model.config.diag_only for model in models], dtype=np.bool_)
-    count = np.zeros((n_models, n_out), dtype=np.int64)
+    counts = np.zeros((n_models, n_out), dtype=np.int64)
     scan = np.zeros((n_models, n_out, 2, n, cap))
     metric = np.zeros((n_models, n_out, 0 if diag.all() else cap, n, n))
     linear = np.zeros((n_models, n_out, cap, 2 * n + 1))
@@ -102,7 +102,7 @@ def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
     for m, per_model in enumerate(local):
         for o, lm in enumerate(per_model):
             c = len(lm.beta0)
-            count[m, o] = c
+            counts[m, o] = c
             scan[m, o, 0, :, :c] = lm.centre.T
             scan[m, o, 1, :, :c] = np.diagonal(lm.metric, axis1=1, axis2=2).T
             linear[m, o, :c] = np.column_stack([lm.slope, lm.mean, lm.beta0])
@@ -114,7 +114,7 @@ def forcing_tables(models: Sequence[LWPR]) -> ForcingTables:
                 metric[m, o, :c] = lm.metric
                 bound[m, o] = np.linalg.eigvalsh(lm.metric).max() * (1.0 + 1e-6)
     tables = ForcingTables(
-        count=count,
+        counts=counts,
         scan=scan,
         metric=metric,
         linear=linear,
@@ -141,7 +141,9 @@ H_INTS, H_FLOATS, H_VALID = range(16, 19)  # a Workspace's blocks
 L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF, L_LO, L_HI = range(7)
 N_LIMITS = 7
 
-_HELPER = dict(cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_HELPER: dict[str, Any] = dict(
+    cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+)
 _vp = _k._voidptr
 
 
@@ -479,7 +481,7 @@ def _check_tables(tables: ForcingTables) -> None:
     """The dtypes and shapes the compiled kernels assume (they read raw addresses)."""
     n_models, n_out, _, n, cap = tables.scan.shape
     expected = {
-        "count": (np.int64, (n_models, n_out)),
+        "counts": (np.int64, (n_models, n_out)),
         "scan": (np.float64, (n_models, n_out, 2, n, cap)),
         "metric": (np.float64, (n_models, n_out, tables.metric.shape[2], n, n)),
         "linear": (np.float64, (n_models, n_out, cap, 2 * n + 1)),
@@ -500,8 +502,8 @@ def _check_tables(tables: ForcingTables) -> None:
         tables.metric.shape[2] == 0 and not tables.diag.all()
     ):
         raise ValueError("tables.metric must hold every RF's D when a model is not diagonal")
-    if np.any(tables.count > cap) or np.any(tables.count < 0):
-        raise ValueError("tables.count exceeds the tables' capacity")
+    if np.any(tables.counts > cap) or np.any(tables.counts < 0):
+        raise ValueError("tables.counts exceeds the tables' capacity")
 
 
 class Forcing:

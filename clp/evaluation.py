@@ -249,11 +249,13 @@ def result_from_decisions(
 
 
 #: Work shared with forked worker processes (recordings are not picklable by design).
-_SHARED: dict[str, object] = {}
+_SHARED: dict[
+    str, tuple[ModelSet, Sequence[Recording], Sequence[Condition], RecognitionConfig | None]
+] = {}
 
 
 def _traces_chunk(worker: int, workers: int) -> list[list[Trace]]:
-    model_set, recordings, conditions, config = _SHARED["work"]  # type: ignore[misc]
+    model_set, recordings, conditions, config = _SHARED["work"]
     mine = recordings[worker::workers]
     return [[trace(model_set, r, c, config) for r in mine] for c in conditions]
 

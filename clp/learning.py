@@ -420,9 +420,16 @@ def rest_speed(
     return peak
 
 
-def _train_action_portable(*job) -> tuple[dict, dict]:
+def _train_action_portable(
+    action: str,
+    train: Sequence[Demonstration],
+    val: Sequence[Demonstration],
+    primitive: PrimitiveConfig,
+    config: TrainingConfig,
+    seed: int,
+) -> tuple[dict, dict]:
     """:func:`_train_action` in a worker process; returns plain arrays and fields."""
-    model = _train_action(*job, None)
+    model = _train_action(action, train, val, primitive, config, seed, None)
     fields = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)}
     return fields.pop("forcing_model").to_state(), fields
 

@@ -517,11 +517,14 @@ class LWPR:
         if not 0 <= kernel < len(KERNELS):
             raise ValueError(f"LWPR state has unknown kernel code {kernel}")
         scalars = get("config.scalars", np.float64, (len(_STATE_SCALARS),))
+        fields: dict[str, Any] = {
+            **{f: bool(v) for f, v in zip(_STATE_FLAGS[2:], flags[2:], strict=True)},
+            **{f: float(v) for f, v in zip(_STATE_SCALARS, scalars, strict=True)},
+        }
         config = LWPRConfig(
             n_in=n,
             n_out=n_out,
-            **{f: bool(v) for f, v in zip(_STATE_FLAGS[2:], flags[2:], strict=True)},
-            **{f: float(v) for f, v in zip(_STATE_SCALARS, scalars, strict=True)},
+            **fields,
             kernel=KERNELS[kernel],
             init_D=get("config.init_D", np.float64, (n, n)),
             init_alpha=get("config.init_alpha", np.float64, (n, n)),

@@ -24,6 +24,7 @@ import os
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -116,7 +117,7 @@ def lwpr_from_arrays(arrays: Mapping[str, NDArray], prefix: str = "") -> LWPR:
 def save_lwpr(model: LWPR, path: str | os.PathLike[str]) -> None:
     """Write the model to ``path`` as an .npz archive, atomically (temp file, then rename)."""
     path = Path(path)
-    arrays = lwpr_to_arrays(model)
+    arrays: dict[str, Any] = lwpr_to_arrays(model)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:

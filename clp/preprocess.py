@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -204,10 +205,10 @@ def _savgol_coeffs(window: int, order: int, deriv: int, dt: float) -> Array:
 
 def _poly_derivative_at(coef: Array, tau: Array, deriv: int) -> Array:
     """The ``deriv``-th derivative at tau of polynomials with coefficients coef (p+1, d)."""
-    c = coef
+    c: NDArray[Any] = coef
     for _ in range(deriv):
         c = np.polynomial.polynomial.polyder(c)
-    return np.polynomial.polynomial.polyval(tau, c)
+    return np.asarray(np.polynomial.polynomial.polyval(tau, c), dtype=np.float64)
 
 
 def movement_segment(speed: Array, threshold: float) -> tuple[int, int]:
@@ -250,7 +251,7 @@ class CausalEstimator:
         self.config = config
         self.onset_speed = 0.0
         self._t = np.empty(0)
-        self._x = np.empty((0, 0))
+        self._x: Array = np.empty((0, 0))
         self._lo = 0
         self._n = 0
 

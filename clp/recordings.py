@@ -620,7 +620,7 @@ def _json_value_lines(text: str) -> dict[tuple[str | int, ...], int]:
             if text[idx] == "}":
                 return idx + 1
             while True:
-                key, idx = json.decoder.scanstring(text, skip(idx) + 1)
+                key, idx = json.decoder.scanstring(text, skip(idx) + 1)  # type: ignore[attr-defined]
                 idx = skip(idx) + 1  # the ':'
                 idx = skip(walk(idx, (*path, key)))
                 if text[idx] == "}":

@@ -254,7 +254,10 @@ class ProtocolConfig:
         unknown = sorted(set(values) - fields)
         if unknown:
             raise ValueError(f"unknown ProtocolConfig fields {unknown}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+        kwargs: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in values.items()
+        }
+        return cls(**kwargs)
 
 
 # ---------------------------------------------------------------- motion model
@@ -376,7 +379,7 @@ def synthesize_reach(
 
     dt = 1.0 / config.rate_hz
     n = round((rest_before + duration + rest_after) * config.rate_hz) + 1
-    t = np.arange(n) * dt
+    t = np.arange(n, dtype=np.float64) * dt
     phase = np.clip((t - rest_before) / duration, 0.0, 1.0)
     tau = phase + skew * phase * (1.0 - phase)
     u = np.interp(length * minimum_jerk(tau), arc, grid)

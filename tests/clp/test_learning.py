@@ -81,6 +81,24 @@ def test_training_is_deterministic(small_dataset, small_training_config, small_m
             np.testing.assert_array_equal(s1[k], s2[k])
 
 
+def test_training_in_worker_processes_gives_the_same_models(
+    small_dataset, small_training_config, small_model_set
+):
+    from clp.learning import train_model_set
+
+    parallel = train_model_set(small_dataset, small_training_config, seed=0, workers=2)
+    for a in small_model_set.actions:
+        s1 = small_model_set.models[a].forcing_model.to_state()
+        s2 = parallel.models[a].forcing_model.to_state()
+        assert s1.keys() == s2.keys()
+        for k in s1:
+            np.testing.assert_array_equal(s1[k], s2[k])
+        np.testing.assert_array_equal(
+            parallel.models[a].goal_offset, small_model_set.models[a].goal_offset
+        )
+        assert parallel.models[a].epochs == small_model_set.models[a].epochs
+
+
 def test_training_rejects_unlabelled_or_tiny_sets(small_dataset):
     from dataclasses import replace
 

@@ -123,7 +123,7 @@ def test_mixed_metrics_and_no_cutoffs():
 def test_tables_hold_every_model_and_validate():
     a, b = trained(6, 3, seed=5), trained(6, 3, seed=6, init_D=40.0)
     tables = forcing_tables([a, b])
-    assert [list(c) for c in tables.count] == [list(a.num_rfs), list(b.num_rfs)]
+    assert [list(c) for c in tables.counts] == [list(a.num_rfs), list(b.num_rfs)]
     forcing = Forcing(tables, 0.001, SUPPORT)
     Z = states(b, 50, seed=7, step=0.05)
     np.testing.assert_allclose(forcing(1, Z)[0], b.predict_batch(Z), rtol=1e-13, atol=1e-15)
@@ -166,4 +166,4 @@ def test_tables_are_checked_before_their_addresses_are_used():
     with pytest.raises(ValueError, match=r"tables.kernel is int32"):
         Forcing(tables._replace(kernel=tables.kernel.astype(np.int32)), 0.001, SUPPORT)
     with pytest.raises(ValueError, match="capacity"):
-        Forcing(tables._replace(count=tables.count + 10_000), 0.001, SUPPORT)
+        Forcing(tables._replace(counts=tables.counts + 10_000), 0.001, SUPPORT)
