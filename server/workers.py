@@ -41,6 +41,7 @@ from pydantic import ValidationError
 from clp.evaluation import movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, recognize
+from server.json_numbers import rounded
 from server.schemas import Limits
 
 Array = NDArray[np.float64]
@@ -83,7 +84,7 @@ def recognition_response(
         rollouts = {
             "t0": result.onset_time,
             "dt": result.rollout_dt,
-            "positions": np.round(result.rollouts, 5),
+            "positions": rounded(result.rollouts, 5),
         }
     out: dict[str, Any] = {
         "labels": list(result.labels),
@@ -91,7 +92,7 @@ def recognition_response(
         "onset_time": result.onset_time,
         "movement": None if movement is None else list(movement),
         "t": np.ascontiguousarray(result.t),
-        "signals": np.round(result.signals, 6),
+        "signals": rounded(result.signals, 6),
         "rollouts": rollouts,
     }
     return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY)
