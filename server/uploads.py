@@ -203,6 +203,23 @@ class UploadStore:
             raise ValueError(f"unknown recording {f'{UPLOADS}/{name}'!r}")
         return self._entry(path)
 
+    def delete(self, name: str) -> None:
+        """Remove the stored recording ``name`` (its name is free again); ValueError if
+        there is none. A replay already playing it keeps its copy in memory.
+
+        The folder is fsynced after the unlink, so that a crash right after does not
+        bring the file back.
+        """
+        with self._lock:
+            path = self.get(name).path
+            path.unlink()
+            folder = os.open(self.folder, os.O_RDONLY)
+            try:
+                os.fsync(folder)
+            finally:
+                os.close(folder)
+        logger.info("deleted upload %s", path)
+
     def read(self, name: str) -> Recording:
         """The stored recording ``name``, labelled from its name."""
         return self.get(name).read()

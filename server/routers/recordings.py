@@ -1,10 +1,11 @@
-"""``GET /api/recordings``: what the game can replay; ``POST /api/recordings``: upload one."""
+"""``GET /api/recordings``: what the game can replay; ``POST /api/recordings``: upload one;
+``DELETE /api/recordings/uploads/{name}``: remove an upload."""
 
 from __future__ import annotations
 
 import logging
 
-from fastapi import APIRouter, HTTPException, Query, Request
+from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect
 
@@ -105,3 +106,36 @@ async def upload_recording(
         logger.error("storing upload %r: %s", name, exc)
         raise HTTPException(507, "the server could not store the recording") from None
     return _out(entry)
+
+
+@router.delete(
+    "/recordings/uploads/{name}",
+    status_code=204,
+    summary="Remove an uploaded recording",
+    responses={
+        **error_responses(404, 422, 503),
+        507: {"model": ErrorOut, "description": "The disk refused the removal"},
+    },
+)
+async def delete_upload(
+    state: State,
+    name: str = Path(
+        description="The upload's name, without .csv (as listed under the data set uploads).",
+        pattern=r"^[A-Za-z0-9_-]{1,64}$",
+    ),
+) -> Response:
+    """Remove ``uploads/<name>``: it is no longer listed or replayable, and its name is free.
+
+    A replay already playing it goes on to its end (it holds its own copy).
+    """
+    store = state.uploads
+    if store is None:
+        raise HTTPException(503, "this server keeps no uploads")
+    try:
+        await run_in_threadpool(store.delete, name)
+    except ValueError as exc:
+        raise HTTPException(404, str(exc)) from None
+    except OSError as exc:
+        logger.error("deleting upload %r: %s", name, exc)
+        raise HTTPException(507, "the server could not remove the recording") from None
+    return Response(status_code=204)

@@ -164,6 +164,19 @@ def test_a_stored_name_is_never_overwritten_and_a_full_store_refuses(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["R_LO_a.csv", "R_LO_b.csv"]
 
 
+def test_a_deleted_upload_is_gone_and_its_name_free(tmp_path):
+    store = store_in(tmp_path, max_files=1)
+    store.save("R_LO_1.csv", csv(reach(seed=1)))
+    store.delete("R_LO_1")
+    assert store.list() == [] and list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="unknown recording 'uploads/R_LO_1'"):
+        store.delete("R_LO_1")
+    with pytest.raises(ValueError, match="unknown recording"):
+        store.delete("../R_LO_1")
+    store.save("R_LO_1", csv(reach(seed=2)))  # the name is free again, and the count
+    assert (tmp_path / "R_LO_1.csv").read_bytes() == csv(reach(seed=2))
+
+
 def test_listing_shows_only_complete_csvs_and_start_up_removes_stale_temp_files(tmp_path, caplog):
     store_in(tmp_path).save("R_LO_a", csv(reach()))
     (tmp_path / ".R_LO_b.csv.k3j2.tmp").write_bytes(csv(reach())[:100])
@@ -245,6 +258,23 @@ def test_api_upload_conflict_and_full(upload_client):
     assert post(upload_client, "R_LO_3", csv(reach())).status_code == 201
     r = post(upload_client, "R_LO_4", csv(reach()))
     assert r.status_code == 409 and "already stores 3 uploaded recordings" in r.text
+
+
+def test_api_delete_an_upload(upload_client, tmp_path):
+    assert post(upload_client, "R_LO_1", csv(reach(seed=1))).status_code == 201
+    r = upload_client.delete("/api/recordings/uploads/R_LO_1")
+    assert r.status_code == 204 and r.content == b""
+    assert upload_client.get("/api/recordings", params={"split": "upload"}).json() == []
+    assert not (tmp_path / "up" / "R_LO_1.csv").exists()
+    r = upload_client.delete("/api/recordings/uploads/R_LO_1")
+    assert r.status_code == 404 and "unknown recording 'uploads/R_LO_1'" in r.text
+    r = upload_client.delete("/api/recordings/uploads/R_LO_1.csv")
+    assert r.status_code == 422 and '"loc":["path","name"]' in r.text
+    assert upload_client.delete("/api/recordings/uploads/..%2Fx").status_code == 404
+    # the data sets' recordings are not uploads: there is no route to delete them
+    assert upload_client.delete("/api/recordings/paper-protocol/test/R_LO_03").status_code == 404
+    assert (REPO / "recordings" / "paper-protocol" / "test" / "R_LO_03.csv").is_file()
+    assert post(upload_client, "R_LO_1", csv(reach(seed=2))).status_code == 201  # name free
 
 
 def test_an_uploaded_recording_replays_by_its_key(make_client, tmp_path, recognized_right):
