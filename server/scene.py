@@ -39,7 +39,7 @@ from numpy.typing import NDArray
 from clp.evaluation import Condition
 from clp.recordings import Recording
 from server.actors import DragActor
-from server.catalogue import Catalogue, CatalogueEntry
+from server.catalogue import UPLOADS, Catalogue, CatalogueEntry
 from server.game import Event, GameSnapshot
 from server.sessions import Session, SessionManager, SessionsFull, log_tag
 from server.settings import Settings
@@ -321,6 +321,7 @@ class ClientView:
             self.mode.on_update(lambda _: self._on_mode())
             options = self._recording_options()
             self.recording = gui.add_dropdown("Recording", options, initial_value=options[0])
+            self.recording.on_update(lambda _: self._show_remove())
             self.speed = gui.add_slider("Speed ×", min=0.5, max=2.0, step=0.1, initial_value=1.0)
             self.occlusion = gui.add_dropdown(
                 "Occlusion", ("none", "begin", "middle", "end"), initial_value="none"
@@ -337,6 +338,10 @@ class ClientView:
                 "Upload a recording (.csv)", icon=viser.Icon.UPLOAD, mime_type=".csv,text/csv"
             )
             self.upload.on_upload(lambda _: self._on_upload())
+            self.remove = gui.add_button(
+                "Remove this upload", icon=viser.Icon.TRASH, color="red", visible=False
+            )
+            self.remove.on_click(lambda _: self._on_remove())
             self.marker_visible = gui.add_checkbox("Marker seen", initial_value=True, visible=False)
             self.marker_visible.on_update(lambda _: self._on_marker_visible())
             self.back = gui.add_button("Marker back to start", visible=False)
@@ -400,12 +405,43 @@ class ClientView:
         self.recording.options = self._recording_options()
         self.recording.value = _option(entry)  # type: ignore[misc]
         self._message = f"Uploaded {f.name} as {entry.key}; press Play."
+        self._show_remove()
+
+    def _selected_upload(self) -> str | None:
+        """The name of the selected recording if it is an upload, else None."""
+        key = str(self.recording.value).split(" · ")[0]
+        prefix = f"{UPLOADS}/"
+        return key[len(prefix) :] if key.startswith(prefix) else None
+
+    def _show_remove(self) -> None:
+        dragging = self.mode.value == "Drag the marker"
+        self.remove.visible = not dragging and self._selected_upload() is not None
+
+    def _on_remove(self) -> None:
+        name, store = self._selected_upload(), self.catalogue.uploads
+        if name is None or store is None:
+            return
+        try:
+            store.delete(name)
+        except ValueError as exc:  # removed meanwhile (another browser, the API)
+            self._message = f"Cannot remove: {exc}"
+        except OSError as exc:
+            self._message = "Removal failed: the server could not remove it."
+            logger.error("client %s: removing upload %r: %s", self.client.client_id, name, exc)
+            return
+        else:
+            self._message = f"Removed {UPLOADS}/{name}."
+        options = self._recording_options()
+        self.recording.options = options
+        self.recording.value = options[0]  # type: ignore[misc]
+        self._show_remove()
 
     def _on_mode(self) -> None:
         dragging = self.mode.value == "Drag the marker"
         for handle in (self.recording, self.speed, self.occlusion, self.occluded, self.play):
             handle.visible = not dragging
         self.upload.visible = not dragging
+        self._show_remove()
         self.marker_visible.visible = dragging
         self.back.visible = dragging
         self.gizmo.visible = dragging

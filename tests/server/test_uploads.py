@@ -300,7 +300,9 @@ def test_the_page_upload_button_stores_through_the_store(make_client, tmp_path):
     view = object.__new__(ClientView)
     view.catalogue = client.app.state.clp.catalogue
     view.client = SimpleNamespace(client_id=1)
+    view.mode = SimpleNamespace(value="Mocap replay")
     view.recording = SimpleNamespace(options=(), value=None)
+    view.remove = SimpleNamespace(visible=False)
     view.upload = SimpleNamespace(value=SimpleNamespace(name="B_RO_page.csv", content=csv(reach())))
     view._on_upload()
     assert view.recording.value == "uploads/B_RO_page · B(RO)"
@@ -315,6 +317,36 @@ def test_the_page_upload_button_stores_through_the_store(make_client, tmp_path):
     view._on_upload()
     assert "7000 rows, more than the limit of 6000" in view._message
     assert [p.name for p in tmp_path.iterdir()] == ["B_RO_page.csv"]
+
+
+def test_the_page_remove_button_deletes_the_selected_upload_only(make_client, tmp_path):
+    """``ClientView._on_remove`` with stand-ins for its viser handles."""
+    client = make_client(uploads_dir=tmp_path)
+    view = object.__new__(ClientView)
+    view.catalogue = client.app.state.clp.catalogue
+    view.client = SimpleNamespace(client_id=1)
+    view.mode = SimpleNamespace(value="Mocap replay")
+    view.recording = SimpleNamespace(options=(), value=None)
+    view.remove = SimpleNamespace(visible=False)
+    view.upload = SimpleNamespace(value=SimpleNamespace(name="B_RO_page.csv", content=csv(reach())))
+    view._on_upload()
+    assert view.remove.visible  # an upload is selected
+    view._on_remove()
+    assert view._message == "Removed uploads/B_RO_page."
+    assert list(tmp_path.iterdir()) == []
+    assert not any(o.startswith("uploads/") for o in view.recording.options)
+    assert view.recording.value == view.recording.options[0]  # a data set's recording
+    assert not view.remove.visible
+    view._on_remove()  # nothing selected to remove: nothing happens
+    assert view._message == "Removed uploads/B_RO_page."
+    assert view._recording_for(view.recording.value).label is not None
+    view.mode.value = "Drag the marker"
+    view.recording.value = "uploads/gone · unlabelled"
+    view._show_remove()
+    assert not view.remove.visible  # hidden while dragging
+    view.mode.value = "Mocap replay"
+    view._on_remove()  # removed meanwhile elsewhere
+    assert view._message == "Cannot remove: unknown recording 'uploads/gone'"
 
 
 # ---------------------------------------------------------------- crashes
