@@ -69,16 +69,23 @@ def test_learned_rollouts_from_anywhere_reach_the_goal_and_stay(
     assert np.all(dist[-300:] < 0.01), f"final distance {dist[-1]:.4f} m"
 
 
+def assert_same_models(a, b):
+    """Every action's forcing model state, goal offset and epoch count equal."""
+    for action in a.actions:
+        s1 = a.models[action].forcing_model.to_state()
+        s2 = b.models[action].forcing_model.to_state()
+        assert s1.keys() == s2.keys()
+        for k in s1:
+            np.testing.assert_array_equal(s1[k], s2[k])
+        np.testing.assert_array_equal(a.models[action].goal_offset, b.models[action].goal_offset)
+        assert a.models[action].epochs == b.models[action].epochs
+
+
 def test_training_is_deterministic(small_dataset, small_training_config, small_model_set):
     from clp.learning import train_model_set
 
     again = train_model_set(small_dataset, small_training_config, seed=0)
-    for a in small_model_set.actions:
-        s1 = small_model_set.models[a].forcing_model.to_state()
-        s2 = again.models[a].forcing_model.to_state()
-        assert s1.keys() == s2.keys()
-        for k in s1:
-            np.testing.assert_array_equal(s1[k], s2[k])
+    assert_same_models(small_model_set, again)
 
 
 def test_training_in_worker_processes_gives_the_same_models(
@@ -87,16 +94,7 @@ def test_training_in_worker_processes_gives_the_same_models(
     from clp.learning import train_model_set
 
     parallel = train_model_set(small_dataset, small_training_config, seed=0, workers=2)
-    for a in small_model_set.actions:
-        s1 = small_model_set.models[a].forcing_model.to_state()
-        s2 = parallel.models[a].forcing_model.to_state()
-        assert s1.keys() == s2.keys()
-        for k in s1:
-            np.testing.assert_array_equal(s1[k], s2[k])
-        np.testing.assert_array_equal(
-            parallel.models[a].goal_offset, small_model_set.models[a].goal_offset
-        )
-        assert parallel.models[a].epochs == small_model_set.models[a].epochs
+    assert_same_models(small_model_set, parallel)
 
 
 def test_training_rejects_unlabelled_or_tiny_sets(small_dataset):

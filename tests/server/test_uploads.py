@@ -294,15 +294,20 @@ def test_an_uploaded_recording_replays_by_its_key(make_client, tmp_path, recogni
     assert r.status_code == 404 and "unknown recording" in r.text
 
 
-def test_the_page_upload_button_stores_through_the_store(make_client, tmp_path):
-    """``ClientView._on_upload`` with stand-ins for its viser handles."""
-    client = make_client(uploads_dir=tmp_path)
+def page_view(client) -> ClientView:
+    """A ``ClientView`` of the app with stand-ins for the viser handles its callbacks use."""
     view = object.__new__(ClientView)
     view.catalogue = client.app.state.clp.catalogue
     view.client = SimpleNamespace(client_id=1)
     view.mode = SimpleNamespace(value="Mocap replay")
     view.recording = SimpleNamespace(options=(), value=None)
     view.remove = SimpleNamespace(visible=False)
+    return view
+
+
+def test_the_page_upload_button_stores_through_the_store(make_client, tmp_path):
+    """``ClientView._on_upload`` with stand-ins for its viser handles."""
+    view = page_view(make_client(uploads_dir=tmp_path))
     view.upload = SimpleNamespace(value=SimpleNamespace(name="B_RO_page.csv", content=csv(reach())))
     view._on_upload()
     assert view.recording.value == "uploads/B_RO_page · B(RO)"
@@ -321,13 +326,7 @@ def test_the_page_upload_button_stores_through_the_store(make_client, tmp_path):
 
 def test_the_page_remove_button_deletes_the_selected_upload_only(make_client, tmp_path):
     """``ClientView._on_remove`` with stand-ins for its viser handles."""
-    client = make_client(uploads_dir=tmp_path)
-    view = object.__new__(ClientView)
-    view.catalogue = client.app.state.clp.catalogue
-    view.client = SimpleNamespace(client_id=1)
-    view.mode = SimpleNamespace(value="Mocap replay")
-    view.recording = SimpleNamespace(options=(), value=None)
-    view.remove = SimpleNamespace(visible=False)
+    view = page_view(make_client(uploads_dir=tmp_path))
     view.upload = SimpleNamespace(value=SimpleNamespace(name="B_RO_page.csv", content=csv(reach())))
     view._on_upload()
     assert view.remove.visible  # an upload is selected
