@@ -55,11 +55,8 @@ def _write(flat, shape, decimals, pairs, out):  # pragma: no cover - compiled
         pos += 1
     for a in range(flat.size):
         if a > 0:
-            out[pos] = 44  # ,
-            pos += 1
+            wrapped = 0  # the dimensions that end here: closed before the comma, reopened after
             if a % last == 0:
-                # close the dimensions that wrapped and reopen them around the comma
-                pos -= 1
                 wrapped = 1
                 d = ndim - 2
                 index[d] += 1
@@ -68,14 +65,14 @@ def _write(flat, shape, decimals, pairs, out):  # pragma: no cover - compiled
                     d -= 1
                     index[d] += 1
                     wrapped += 1
-                for _ in range(wrapped):
-                    out[pos] = 93  # ]
-                    pos += 1
-                out[pos] = 44
+            for _ in range(wrapped):
+                out[pos] = 93  # ]
                 pos += 1
-                for _ in range(wrapped):
-                    out[pos] = 91  # [
-                    pos += 1
+            out[pos] = 44  # ,
+            pos += 1
+            for _ in range(wrapped):
+                out[pos] = 91  # [
+                pos += 1
         x = flat[a]
         if not math.isfinite(x):
             out[pos] = 110  # null
@@ -142,20 +139,19 @@ def _write(flat, shape, decimals, pairs, out):  # pragma: no cover - compiled
 
 
 def rounded(a: NDArray[np.floating], decimals: int) -> orjson.Fragment:
-    """The JSON of ``np.round(a, decimals)`` as nested lists, for ``orjson.dumps``.
+    """The JSON of ``np.round(a, decimals)`` (a as float64) as nested lists, for
+    ``orjson.dumps``.
 
     Arrays that are empty, 0-dimensional, or hold numbers too large to write this
     way (|a| · 10^decimals ≥ 2^53) are written by orjson.
     """
     if not 0 <= decimals <= MAX_DECIMALS:
         raise ValueError(f"decimals must be in 0..{MAX_DECIMALS}, got {decimals}")
-    flat = np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
-    scale = 10.0**decimals
-    if a.ndim == 0 or a.size == 0 or not _fits(flat, scale):
-        return orjson.Fragment(
-            orjson.dumps(np.round(np.asarray(a, dtype=np.float64), decimals),
-                         option=orjson.OPT_SERIALIZE_NUMPY)
-        )  # fmt: skip
+    a = np.asarray(a, dtype=np.float64)
+    flat = np.ascontiguousarray(a).reshape(-1)
+    if a.ndim == 0 or a.size == 0 or not _fits(flat, 10.0**decimals):
+        text = orjson.dumps(np.round(a, decimals), option=orjson.OPT_SERIALIZE_NUMPY)
+        return orjson.Fragment(text)
     shape = np.asarray(a.shape, dtype=np.int64)
     # per number at most: sign, 16 integer digits, point, decimals, comma; and at most
     # ndim brackets closed and reopened before it
