@@ -19,7 +19,7 @@ import re
 import threading
 from pathlib import Path
 
-from clp.recordings import Recording, atomic_write_bytes, format_recording
+from clp.recordings import Recording, atomic_write_bytes, format_recording, fsync_folder
 from server.catalogue import UPLOADS, CatalogueEntry, label_from_name, parse_uploaded
 
 logger = logging.getLogger(__name__)
@@ -213,11 +213,7 @@ class UploadStore:
         with self._lock:
             path = self.get(name).path
             path.unlink()
-            folder = os.open(self.folder, os.O_RDONLY)
-            try:
-                os.fsync(folder)
-            finally:
-                os.close(folder)
+            fsync_folder(self.folder)
         logger.info("deleted upload %s", path)
 
     def read(self, name: str) -> Recording:
