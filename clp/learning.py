@@ -19,6 +19,7 @@ import multiprocessing
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -378,7 +379,7 @@ def _train_action(
     primitive: PrimitiveConfig,
     config: TrainingConfig,
     seed: int,
-    progress: Progress | None,
+    progress: Progress | None = None,
 ) -> ActionModel:
     z, f = training_samples(train, primitive)
     z, f = z[:: config.sample_stride], f[:: config.sample_stride]
@@ -420,16 +421,10 @@ def rest_speed(
     return peak
 
 
-def _train_action_portable(
-    action: str,
-    train: Sequence[Demonstration],
-    val: Sequence[Demonstration],
-    primitive: PrimitiveConfig,
-    config: TrainingConfig,
-    seed: int,
-) -> tuple[dict, dict]:
-    """:func:`_train_action` in a worker process; returns plain arrays and fields."""
-    model = _train_action(action, train, val, primitive, config, seed, None)
+def _train_action_portable(*job: Any) -> tuple[dict, dict]:
+    """:func:`_train_action` (without progress) in a worker process; returns plain arrays
+    and fields."""
+    model = _train_action(*job)
     fields = {f.name: getattr(model, f.name) for f in dataclasses.fields(model)}
     return fields.pop("forcing_model").to_state(), fields
 
