@@ -6,9 +6,11 @@ compiled call. It computes what :func:`clp.primitive.step` does with
 :func:`clp.learning.lwpr_forcing` as the forcing term: LWPR's prediction
 (:meth:`clp.lwpr.LWPR.predict`: the same operations in the same order, but
 for the Gaussian activations' exponential, computed in vector instructions
-within 1 ulp of libm's) and the support, the largest activation of any
-trustworthy receptive field (:func:`clp.learning.activation_support`). The
-tests compare, and the recognizer's decisions and responses did not change.
+within 1 ulp of libm's, and multiply-adds fused into one rounding) and the
+support, the largest activation of any trustworthy receptive field
+(:func:`clp.learning.activation_support`). The tests compare (within 1e-13 of
+LWPR's prediction); on the paper-protocol bench requests the rollouts moved by
+at most 4e-16 m and no decision changed.
 
 Forcing tables. Every model's trustworthy receptive fields (RFs) are copied
 once into one padded set of arrays (:func:`forcing_tables`): centres and
@@ -141,8 +143,12 @@ H_INTS, H_FLOATS, H_VALID = range(16, 19)  # a Workspace's blocks
 L_FAR, L_TRACK, L_KEEP, L_MOVE, L_CUTOFF, L_LO, L_HI = range(7)
 N_LIMITS = 7
 
+# Multiply-adds are fused (one rounding instead of two): 0.9 of the steps' time, and the
+# results move by an ulp or so (the tests hold them to LWPR's within 1e-13).
+_FUSED = {"contract"}
 _HELPER: dict[str, Any] = dict(
-    cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True
+    cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True,
+    fastmath=_FUSED,
 )
 _vp = _k._voidptr
 
@@ -614,7 +620,7 @@ def forcing_rows(h, m, Z, path, F, S):  # pragma: no cover - compiled
     return scans
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FUSED)
 def clp_steps(n_steps, x, v, g, pen, model_of, h, prim, out):  # pragma: no cover - compiled
     """Advance hypotheses ``n_steps`` steps of semi-implicit Euler, in place.
 
