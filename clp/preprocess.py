@@ -16,6 +16,7 @@ speeds are far from a human arm's (see :func:`speed_threshold`).
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,6 +87,8 @@ def fill_gaps(t: Array, x: Array) -> Array:
         ValueError: if no sample is present.
     """
     seen = ~np.isnan(x).any(axis=1)
+    if seen.all():  # what np.interp gives at its own knots: the samples themselves
+        return np.array(x, dtype=float)
     if not seen.any():
         raise ValueError("the trajectory has no observed sample")
     out = np.empty_like(x, dtype=float)
@@ -225,15 +228,44 @@ def movement_segment(speed: Array, threshold: float) -> tuple[int, int]:
         ValueError: if the speed never exceeds the threshold.
     """
     speed = np.asarray(speed, dtype=float)
-    peak = int(np.nanargmax(speed)) if np.isfinite(speed).any() else 0
-    if not speed[peak] > threshold:
+    if speed.ndim != 1 or not speed.size:
+        raise ValueError(f"speed must be a non-empty 1-D array, got shape {speed.shape}")
+    onset, end, _ = _segment(np.ascontiguousarray(speed), float(threshold))
+    if onset < 0:
         raise ValueError(f"the speed never exceeds the threshold of {threshold:.4g}")
-    below = np.flatnonzero(~(speed > threshold))
-    before = below[below < peak]
-    after = below[below > peak]
-    onset = int(before[-1]) + 1 if before.size else 0
-    end = int(after[0]) - 1 if after.size else len(speed) - 1
     return onset, end
+
+
+@njit(cache=True)
+def _segment(speed, threshold):  # pragma: no cover - compiled
+    """(onset, end, peak) of :func:`movement_segment`, or (-1, -1, peak) if the peak speed
+    is not above the threshold. The peak is np.nanargmax's (the first largest of the
+    numbers that are not NaN), or 0 if no speed is finite; NaN counts as below."""
+    n = len(speed)
+    peak = 0
+    finite = False
+    for i in range(n):
+        if math.isfinite(speed[i]):
+            finite = True
+            break
+    if finite:
+        peak = -1
+        for i in range(n):
+            if not math.isnan(speed[i]) and (peak < 0 or speed[i] > speed[peak]):
+                peak = i
+    if not speed[peak] > threshold:
+        return -1, -1, peak
+    onset = 0
+    for i in range(peak - 1, -1, -1):
+        if not speed[i] > threshold:
+            onset = i + 1
+            break
+    end = n - 1
+    for i in range(peak + 1, n):
+        if not speed[i] > threshold:
+            end = i - 1
+            break
+    return onset, end, peak
 
 
 class CausalEstimator:
@@ -307,6 +339,35 @@ def _moments(ts, xs, lo, hi, origin, scale, p, moments, rhs):  # pragma: no cove
     rows lo:hi, into moments[:2p − 1] (Σ u^k: the Gram matrix is their Hankel matrix) and
     rhs[:p] (Σ u^k x), in one pass."""
     d = xs.shape[1]
+    if p == 3 and d == 3:  # the defaults, in registers: the same operations in the same order
+        m0 = m1 = m2 = m3 = m4 = 0.0
+        r00 = r01 = r02 = r10 = r11 = r12 = r20 = r21 = r22 = 0.0
+        for i in range(lo, hi):
+            u = (ts[i] - origin) / scale
+            x0, x1, x2 = xs[i, 0], xs[i, 1], xs[i, 2]
+            m0 += 1.0
+            r00 += 1.0 * x0
+            r01 += 1.0 * x1
+            r02 += 1.0 * x2
+            power = 1.0 * u
+            m1 += power
+            r10 += power * x0
+            r11 += power * x1
+            r12 += power * x2
+            power *= u
+            m2 += power
+            r20 += power * x0
+            r21 += power * x1
+            r22 += power * x2
+            power *= u
+            m3 += power
+            power *= u
+            m4 += power
+        moments[0], moments[1], moments[2], moments[3], moments[4] = m0, m1, m2, m3, m4
+        rhs[0, 0], rhs[0, 1], rhs[0, 2] = r00, r01, r02
+        rhs[1, 0], rhs[1, 1], rhs[1, 2] = r10, r11, r12
+        rhs[2, 0], rhs[2, 1], rhs[2, 2] = r20, r21, r22
+        return
     for k in range(2 * p - 1):
         moments[k] = 0.0
     for k in range(p):
@@ -330,6 +391,31 @@ def _solve_hankel(moments, b, n, low, out):  # pragma: no cover - compiled
     """Solve G x = b[:n] into out[:n] for the n × n SPD G[i, j] = moments[i + j] (Cholesky;
     ``low`` is scratch of at least n × n)."""
     d = b.shape[1]
+    if n == 2 or n == 3:  # the defaults' sizes, unrolled: the same operations in the same order
+        l00 = np.sqrt(moments[0])
+        l10 = moments[1] / l00
+        l11 = np.sqrt(moments[2] - l10 * l10)
+        if n == 2:
+            for c in range(d):
+                y0 = b[0, c] / l00
+                y1 = (b[1, c] - l10 * y0) / l11
+                x1 = y1 / l11
+                out[1, c] = x1
+                out[0, c] = (y0 - l10 * x1) / l00
+            return
+        l20 = moments[2] / l00
+        l21 = (moments[3] - l20 * l10) / l11
+        l22 = np.sqrt(moments[4] - l20 * l20 - l21 * l21)
+        for c in range(d):
+            y0 = b[0, c] / l00
+            y1 = (b[1, c] - l10 * y0) / l11
+            y2 = (b[2, c] - l20 * y0 - l21 * y1) / l22
+            x2 = y2 / l22
+            x1 = (y1 - l21 * x2) / l11
+            out[2, c] = x2
+            out[1, c] = x1
+            out[0, c] = (y0 - l10 * x1 - l20 * x2) / l00
+        return
     for i in range(n):
         for j in range(i + 1):
             s = moments[i + j]

@@ -84,6 +84,46 @@ def test_fill_gaps_interpolates():
         fill_gaps(t, np.full((5, 1), np.nan))
 
 
+def test_fill_gaps_without_gaps_is_a_copy_of_the_samples():
+    t = np.arange(4.0)
+    x = np.array([[0.3, -1.0], [0.1, 2.0], [0.7, 0.5], [0.2, 0.25]])
+    out = fill_gaps(t, x)
+    assert out is not x
+    np.testing.assert_array_equal(out, x)
+    np.testing.assert_array_equal(out[:, 1], np.interp(t, t, x[:, 1]))
+
+
+def _segment_reference(speed, threshold):
+    """The run around the peak, in numpy (how movement_segment defines it)."""
+    peak = int(np.nanargmax(speed)) if np.isfinite(speed).any() else 0
+    if not speed[peak] > threshold:
+        return None
+    below = np.flatnonzero(~(speed > threshold))
+    before, after = below[below < peak], below[below > peak]
+    return (
+        int(before[-1]) + 1 if before.size else 0,
+        int(after[0]) - 1 if after.size else len(speed) - 1,
+    )
+
+
+def test_movement_segment_equals_its_numpy_definition_with_nan_and_inf():
+    rng = np.random.default_rng(3)
+    for trial in range(3000):
+        speed = np.round(rng.random(int(rng.integers(1, 25))), 1)
+        for value, p in ((np.nan, 0.3), (np.inf, 0.15), (-np.inf, 0.15)):
+            if trial % 4 == 0:
+                speed[rng.random(len(speed)) < p] = value
+        threshold = float(rng.random())
+        expected = _segment_reference(speed, threshold)
+        if expected is None:
+            with pytest.raises(ValueError, match="never exceeds"):
+                movement_segment(speed, threshold)
+        else:
+            assert movement_segment(speed, threshold) == expected
+    with pytest.raises(ValueError, match="non-empty 1-D"):
+        movement_segment(np.zeros(0), 0.1)
+
+
 def test_movement_segment_and_threshold():
     speed = np.array([0.0, 0.01, 0.2, 0.5, 0.2, 0.04, 0.0])
     assert movement_segment(speed, 0.05) == (2, 4)
