@@ -12,8 +12,9 @@ from __future__ import annotations
 import gc
 import logging
 import sys
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -22,6 +23,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
+from starlette.types import ASGIApp
 
 from clp.learning import ModelSet
 from server import openapi
@@ -45,6 +47,21 @@ when rs_top1 / rs_top2 exceeds Υ, and answers with the counter action.
 
 Play it in the browser at [/](/) or headlessly with `clp client play`.
 """
+
+
+class _App(FastAPI):
+    """FastAPI inside a front of its own: CORS (when on), the body limit and the recognize
+    fast path (``server.middleware``), in that order, around FastAPI's whole middleware
+    stack. A relayed ``POST /api/recognize`` so passes none of FastAPI's error, telemetry
+    and body-size layers (what they did for it, the front does: the 413, the errors of the
+    workers' pool), and every other request passes the front first as before."""
+
+    front: Callable[[ASGIApp], ASGIApp] | None = None
+    """What wraps the stack (create_app sets it)."""
+
+    def build_middleware_stack(self) -> ASGIApp:
+        stack = super().build_middleware_stack()
+        return stack if self.front is None else self.front(stack)
 
 
 def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
@@ -114,7 +131,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
                 state.workers.close()
             app.state.clp = None
 
-    app = FastAPI(
+    app = _App(
         title="CLP game server",
         description=DESCRIPTION,
         version="0.1.0",
@@ -152,15 +169,19 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         state: AppState | None = app.state.clp
         return None if state is None else state.workers
 
-    app.add_middleware(RecognizeFastPath, workers=running_workers)  # below the body limit
-    app.add_middleware(BodyLimit, max_bytes=settings.max_body_bytes)
-    if settings.cors_origins:  # off by default: only pages of this origin call the API
-        app.add_middleware(
-            CORSMiddleware,
-            allow_origins=list(settings.cors_origins),
-            allow_methods=["GET", "POST", "DELETE"],
-            allow_headers=["content-type"],
-        )
+    def front(inner: ASGIApp) -> ASGIApp:
+        outer: Any = RecognizeFastPath(inner, workers=running_workers)
+        outer = BodyLimit(outer, max_bytes=settings.max_body_bytes)
+        if settings.cors_origins:  # off by default: only pages of this origin call the API
+            outer = CORSMiddleware(
+                outer,
+                allow_origins=list(settings.cors_origins),
+                allow_methods=["GET", "POST", "DELETE"],
+                allow_headers=["content-type"],
+            )
+        return outer
+
+    app.front = front
 
     for module in (pages, models, recognition, recordings, sessions):
         app.include_router(module.router)

@@ -10,6 +10,8 @@ returns the worker's bytes (``server.workers``); :class:`RecognizeFastPath`
 does that below the body limit (and CORS, when on) but above FastAPI's
 routing, dependencies and response classes, which added nothing to it but
 cost: 0.26 of the server process's 0.64 ms per request under 20 clients.
+The three are put in front of FastAPI's own middleware stack
+(``server.app._App``).
 """
 
 from __future__ import annotations
