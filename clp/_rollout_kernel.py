@@ -147,7 +147,10 @@ N_LIMITS = 7
 # results move by an ulp or so (the tests hold them to LWPR's within 1e-13).
 _FUSED = {"contract"}
 _HELPER: dict[str, Any] = dict(
-    cache=True, error_model="numpy", no_cpython_wrapper=True, no_cfunc_wrapper=True,
+    cache=True,
+    error_model="numpy",
+    no_cpython_wrapper=True,
+    no_cfunc_wrapper=True,
     fastmath=_FUSED,
 )
 _vp = _k._voidptr
