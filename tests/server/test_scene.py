@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from server.robot.robot import Robot
-from server.scene import decimate, hypothesis_colour, scene_geometry
+from server.scene import decimate, hypothesis_colour, moved_links, scene_geometry
 
 
 def test_decimation_keeps_the_shape_with_fewer_triangles():
@@ -35,6 +35,29 @@ def test_scene_geometry_covers_every_robot_link():
         assert p.vertices.dtype == np.float32 and p.faces.dtype == np.uint32
         assert p.faces.max() < len(p.vertices)
         assert all(0 <= c <= 255 for c in p.colour)
+
+
+def test_moved_links_is_allclose_per_link():
+    rng = np.random.default_rng(3)
+    n = 400
+    p0, q0 = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    # steps either side of the tolerance (atol 1e-5 + rtol 1e-5 * |new|), zeros, and NaN
+    scale = rng.choice([0.0, 1e-7, 5e-6, 1.5e-5, 1e-3], size=(n, 1))
+    p1 = p0 + scale * rng.normal(size=(n, 3))
+    q1 = q0 + rng.choice([0.0, 1e-7, 1e-4], size=(n, 1)) * rng.normal(size=(n, 4))
+    p1[5, 1] = np.nan
+    q1[7, 0] = np.nan
+    expected = np.array(
+        [
+            not (np.allclose(p0[i], p1[i], atol=1e-5) and np.allclose(q0[i], q1[i], atol=1e-5))
+            for i in range(n)
+        ]
+    )
+    got = moved_links(p0, q0, p1, q1)
+    assert got.dtype == bool and got.shape == (n,)
+    np.testing.assert_array_equal(got, expected)
+    assert 50 < expected.sum() < n - 50  # both kinds well represented
+    assert not moved_links(p0, q0, p0.copy(), q0.copy()).any()
 
 
 def test_hypothesis_colours_are_distinct():
