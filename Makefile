@@ -2,19 +2,29 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+# The whole project for development: every extra and the test tools.
 STAMP := $(VENV)/.installed
+# Enough for the game: the core and the [game] extra.
+GAME_STAMP := $(VENV)/.installed-game
 
 .PHONY: run test lint format typecheck clean
 
-$(STAMP): pyproject.toml
-	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
 
-run: $(STAMP)
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[all,test]'
+	touch $(STAMP) $(GAME_STAMP)
+
+$(GAME_STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e '.[game]'
+	touch $(GAME_STAMP)
+
+run: $(GAME_STAMP)
 	$(BIN)/clp serve
 
+# The suite includes tests/test_install.py: the wheel in fresh virtual environments.
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
@@ -31,4 +41,4 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache dist build

@@ -2,7 +2,9 @@
 
 ``Settings()`` gives the defaults; ``Settings.from_env()`` reads overrides
 from ``CLP_*`` environment variables (``CLP_PORT=9000``, ``CLP_MODELS=...``);
-the ``clp serve`` options override both.
+the ``clp serve`` options override both. The folders default to the package
+data (read) and to the data folder ``$CLP_HOME`` (written), see
+:mod:`server.paths`.
 """
 
 from __future__ import annotations
@@ -13,8 +15,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-#: The repository root (the folder holding ``server/``).
-REPO = Path(__file__).resolve().parents[1]
+from server.paths import SOURCE_ROOT, data_home, default_dataset, package_data
+
+#: The repository root in a source checkout (tests and benchmarks read files there).
+REPO = SOURCE_ROOT
 
 
 @dataclass(frozen=True)
@@ -25,14 +29,14 @@ class Settings:
     """Interface the HTTP server binds (loopback by default)."""
     port: int = 8000
     """HTTP port of the FastAPI app."""
-    models_dir: Path = field(default_factory=lambda: REPO / "models" / "paper-protocol")
-    """Trained model set to load at start-up (gitignored; ``clp serve`` trains it)."""
-    dataset_dir: Path = field(default_factory=lambda: REPO / "recordings" / "paper-protocol")
+    models_dir: Path = field(default_factory=lambda: data_home() / "models" / "paper-protocol")
+    """Trained model set to load at start-up (in the data folder; ``clp serve`` trains it)."""
+    dataset_dir: Path = field(default_factory=default_dataset)
     """Data set the defaults are trained from and whose recordings the game replays."""
-    recordings_dir: Path = field(default_factory=lambda: REPO / "recordings")
+    recordings_dir: Path = field(default_factory=lambda: package_data("recordings"))
     """Folder searched (recursively, through each data set's manifest) for replays."""
-    web_assets_dir: Path = field(default_factory=lambda: REPO / "web_assets")
-    """Landing page and static files."""
+    web_assets_dir: Path = field(default_factory=lambda: package_data("web_assets"))
+    """Landing page and static files (package data)."""
     objects: Mapping[str, tuple[float, float, float]] = field(
         default_factory=lambda: {"LO": (0.0, -0.15, 0.0), "RO": (0.0, 0.15, 0.0)}
     )
@@ -63,7 +67,7 @@ class Settings:
     """Longest time span of one trajectory, observation or uploaded recording (s)."""
     max_body_bytes: int = 2 * 1024 * 1024
     """Largest HTTP request body (413 above it) and WebSocket message (closed with 1009)."""
-    uploads_dir: Path = field(default_factory=lambda: REPO / "recordings" / "uploads")
+    uploads_dir: Path = field(default_factory=lambda: data_home() / "uploads")
     """Where recordings uploaded through the page or ``POST /api/recordings`` are stored."""
     max_upload_bytes: int = 1024 * 1024
     """Largest uploaded recording file."""

@@ -7,6 +7,7 @@ need the committed data set read ``recordings/paper-protocol`` directly.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -17,6 +18,15 @@ from clp.recordings import Dataset
 from clp.synthetic import ProtocolConfig, generate_dataset
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def data_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """A temporary ``CLP_HOME``: what the server writes by default stays out of the user's."""
+    home = tmp_path_factory.mktemp("clp-home")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CLP_HOME", str(home))
+        yield home
 
 
 def small_protocol() -> ProtocolConfig:

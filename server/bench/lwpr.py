@@ -36,10 +36,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data", type=Path, help="data file (.npz); runs the configurations made for it"
     )
-    parser.add_argument("--params", type=Path, default=BENCH_DIR / "params.json")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        default=BENCH_DIR / "params.json",
+        help="configurations to run (a source checkout's benchmarks/lwpr)",
+    )
     parser.add_argument("--config", help="run only this configuration of the params file")
     parser.add_argument("--json", action="store_true", help="one JSON object per configuration")
-    parser.add_argument("--reference", type=Path, default=BENCH_DIR / "reference.json")
+    parser.add_argument(
+        "--reference",
+        type=Path,
+        default=BENCH_DIR / "reference.json",
+        help="the reference library's figures to compare with",
+    )
     parser.add_argument("--repeats", type=int, default=5, help="timing repeats (median)")
 
 

@@ -9,14 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[2]
+from server.bench import add_data_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--models", default=str(REPO / "models" / "paper-protocol"))
-    parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
+    add_data_arguments(parser)
     parser.add_argument("--recordings", type=int, default=40, help="test recordings to replay")
-    parser.add_argument("--json", action="store_true")
 
 
 def run(args: argparse.Namespace) -> int:

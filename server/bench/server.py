@@ -43,13 +43,13 @@ import numpy as np
 import uvloop
 
 from clp.learning import ModelSet
+from server.bench import add_data_arguments
 from server.live import free_port
 from server.settings import REPO
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--models", default=str(REPO / "models" / "paper-protocol"))
-    parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
+    add_data_arguments(parser)
     parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
     parser.add_argument("--requests", type=int, default=25, help="requests per client")
     parser.add_argument(
@@ -61,7 +61,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the loop run")
     parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
     parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
-    parser.add_argument("--json", action="store_true")
 
 
 def reference_ms(model_set: ModelSet, bodies: list[bytes], passes: int = 3) -> float:

@@ -57,6 +57,7 @@ from typing import Any
 import httpx
 import numpy as np
 
+from server.bench import add_data_arguments
 from server.bench.server import (
     _camera_message,
     proc_stat,
@@ -64,7 +65,6 @@ from server.bench.server import (
     stop_server,
     viser_payload,
 )
-from server.settings import REPO
 
 #: Metrics sampled from /proc and /api/health, in report order.
 METRICS = ("rss_mb", "children_rss_mb", "threads", "fds", "children", "sessions")
@@ -86,15 +86,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--window-s", type=float, default=120.0, help="length of the first and last windows"
     )
-    parser.add_argument("--models", default=str(REPO / "models" / "paper-protocol"))
-    parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
+    add_data_arguments(parser)
     parser.add_argument("--api-clients", type=int, default=2, help="threads of API game clients")
     parser.add_argument("--viewers", type=int, default=2, help="threads of /viser viewers")
     parser.add_argument("--rest-clients", type=int, default=1, help="threads of REST clients")
     parser.add_argument(
         "--pause-s", type=float, default=0.5, help="mean pause of a thread between two clients"
     )
-    parser.add_argument("--json", action="store_true")
 
 
 # ---- the server's process tree ---------------------------------------------------------

@@ -6,16 +6,16 @@ import argparse
 import json
 import os
 import time
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
+from server.bench import add_data_arguments
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--dataset", default=str(REPO / "recordings" / "paper-protocol"))
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", action="store_true")
+    add_data_arguments(parser, models=False)
+    parser.add_argument(
+        "--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes to use"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the training")
 
 
 def run(args: argparse.Namespace) -> int:

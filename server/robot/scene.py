@@ -12,8 +12,8 @@ fixed (the legs stand still and fuse into the world body), and MjSpec adds the
 table, the objects on their stands, eyes with hinged lids, cameras, lights and
 the actuators. The compiled model is cached in-process and, as an MJB file
 keyed by the icub-models and MuJoCo versions and the layout, in a user cache
-directory (``$CLP_CACHE_DIR`` or ``$XDG_CACHE_HOME/clp-game``; set
-``CLP_CACHE_DIR=off`` to disable it).
+directory (:func:`server.paths.cache_dir`: ``$CLP_CACHE_DIR`` or
+``$XDG_CACHE_HOME/clp-game``; set ``CLP_CACHE_DIR=off`` to disable it).
 
 Contacts: only the arms (upper arm to hand) collide, and only with the table,
 so robot–robot and robot–prop contacts never destabilise the simulation while
@@ -36,6 +36,8 @@ import icub_models
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
+
+from server.paths import cache_dir
 
 Array = NDArray[np.float64]
 
@@ -512,15 +514,6 @@ def compile_scene(layout: SceneLayout) -> mujoco.MjModel:
     model = build_spec(layout).compile()
     _tune_servos(model)
     return model
-
-
-def cache_dir() -> Path | None:
-    """Folder of the compiled-model cache, or None when disabled."""
-    configured = os.environ.get("CLP_CACHE_DIR")
-    if configured is not None:
-        return None if configured.lower() in ("", "0", "off", "none") else Path(configured)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "clp-game"
 
 
 def _cache_key(layout: SceneLayout) -> str:

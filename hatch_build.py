@@ -1,0 +1,30 @@
+"""Hatch build hook: the package data goes into a built wheel, not an editable install.
+
+The landing page and the default data set live in the repository's
+``web_assets/`` and ``recordings/``. A wheel carries copies of them under
+``server/_data/``, which ``server.paths`` reads; an editable install reads the
+checkout's folders themselves, so it gets no copies.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from hatchling.builders.hooks.plugin.interface import BuildHookInterface
+
+#: Repository path → path in the wheel. Only what ``clp serve`` needs (7 MB).
+PACKAGE_DATA = {
+    "web_assets": "server/_data/web_assets",
+    "recordings/README.md": "server/_data/recordings/README.md",
+    "recordings/paper-protocol": "server/_data/recordings/paper-protocol",
+}
+
+
+class PackageDataHook(BuildHookInterface):
+    """Adds :data:`PACKAGE_DATA` to standard wheels."""
+
+    PLUGIN_NAME = "package-data"
+
+    def initialize(self, version: str, build_data: dict[str, Any]) -> None:
+        if self.target_name == "wheel" and version == "standard":
+            build_data["force_include"].update(PACKAGE_DATA)
