@@ -1,13 +1,19 @@
 """``clp bench ...``: benchmarks whose figures go in BENCHMARKS.md.
 
 Each benchmark is a module ``server.bench.<name>`` with
-``add_arguments(parser)`` and ``run(args) -> int``.
+``add_arguments(parser)`` and ``run(args) -> int``; a module is imported only
+when its benchmark is chosen (``sim``, ``server`` and ``soak`` need the
+``[game]`` extra).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
+from typing import cast
+
+from server.commands import DeferredSubcommands
 
 #: Benchmarks and their one-line help.
 BENCHMARKS: dict[str, str] = {
@@ -21,10 +27,23 @@ BENCHMARKS: dict[str, str] = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("bench", help="run a benchmark (figures for BENCHMARKS.md)")
-    bench_sub = parser.add_subparsers(dest="bench", metavar="BENCHMARK", required=True)
+    parser = sub.add_parser(
+        "bench",
+        help="run a benchmark (figures for BENCHMARKS.md)",
+        description="Run one benchmark and print its figures (BENCHMARKS.md has the results).",
+    )
+    bench_sub = cast(
+        DeferredSubcommands,
+        parser.add_subparsers(
+            dest="bench", metavar="BENCHMARK", required=True, action=DeferredSubcommands
+        ),
+    )
     for name, help_text in BENCHMARKS.items():
-        p = bench_sub.add_parser(name, help=help_text, description=help_text)
-        module = importlib.import_module(f"server.bench.{name}")
-        module.add_arguments(p)
-        p.set_defaults(func=module.run)
+        bench_sub.add_parser(name, help=help_text, description=help_text)
+        bench_sub.defer(name, functools.partial(_add_arguments, name))
+
+
+def _add_arguments(name: str, parser: argparse.ArgumentParser) -> None:
+    module = importlib.import_module(f"server.bench.{name}")
+    module.add_arguments(parser)
+    parser.set_defaults(func=module.run)

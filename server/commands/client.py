@@ -8,7 +8,11 @@ import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("client", help="a headless player for a running game server")
+    p = sub.add_parser(
+        "client",
+        help="a headless player for a running game server",
+        description="Play a running game server from the command line, without a browser.",
+    )
     client_sub = p.add_subparsers(dest="client_command", metavar="ACTION", required=True)
     play = client_sub.add_parser(
         "play",
@@ -24,13 +28,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="RECORDING.csv",
         help="recording files; a data-set folder plays its test split",
     )
-    play.add_argument("--server", default="http://127.0.0.1:8000", metavar="URL")
+    play.add_argument(
+        "--server", default="http://127.0.0.1:8000", metavar="URL", help="the game server"
+    )
     play.add_argument(
         "--fast",
         action="store_true",
         help="stream as fast as the server accepts (default: real time)",
     )
-    play.add_argument("--threshold", type=float, default=None, help="Υ (default: the server's)")
+    play.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="decision threshold Υ: decide once rs_top1 / rs_top2 exceeds it "
+        "(default: the server's)",
+    )
     play.add_argument("--json", action="store_true", help="print one JSON summary")
     play.set_defaults(func=cmd_play)
 

@@ -4,36 +4,85 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
 
-import numpy as np
+logger = logging.getLogger(__name__)
+
+THRESHOLD_HELP = "decision threshold Υ: decide once rs_top1 / rs_top2 exceeds it"
+WORKERS_HELP = "processes to use (1: this one)"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="learn one CLP per action from a data set's training split")
-    p.add_argument("dataset", metavar="DATASET_DIR")
-    p.add_argument("--out", required=True, metavar="MODEL_DIR")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p = sub.add_parser(
+        "train",
+        help="learn one CLP per action from a data set's training split",
+        description=(
+            "Learn one Closed Loop Primitive per action (its LWPR forcing term and goal "
+            "offset) from the training recordings of a data set, with early stopping on a "
+            "validation split, and write the model set to a folder."
+        ),
+    )
+    p.add_argument("dataset", metavar="DATASET_DIR", help="data set folder (a manifest.json)")
+    p.add_argument(
+        "--out", required=True, metavar="MODEL_DIR", help="folder to write the models to"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the training")
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help=WORKERS_HELP)
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("recognize", help="recognize the action in one recording, online")
-    p.add_argument("models", metavar="MODEL_DIR")
-    p.add_argument("recording", metavar="RECORDING.csv")
-    p.add_argument("--threshold", type=float, default=4.0, help="Υ (default 4)")
+    p = sub.add_parser(
+        "recognize",
+        help="recognize the action in one recording, online",
+        description=(
+            "Feed one recording's wrist marker to the online recognizer sample by sample and "
+            "print the recognition signal of every action–object hypothesis over time, and "
+            "the decision: the first time rs_top1 / rs_top2 exceeds Υ."
+        ),
+    )
+    p.add_argument("models", metavar="MODEL_DIR", help="a model set written by clp train")
+    p.add_argument("recording", metavar="RECORDING.csv", help="the recording to recognize")
+    p.add_argument("--threshold", type=float, default=4.0, help=THRESHOLD_HELP)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_recognize)
 
-    p = sub.add_parser("evaluate", help="success rate and confusion on a data set split")
-    p.add_argument("models", metavar="MODEL_DIR")
-    p.add_argument("dataset", metavar="DATASET_DIR")
-    p.add_argument("--split", default="test", choices=["train", "test", "all"])
-    p.add_argument("--threshold", type=float, default=4.0, help="Υ (default 4)")
-    p.add_argument("--occlusion", default="none", choices=["none", "begin", "middle", "end"])
-    p.add_argument("--occluded-fraction", type=float, default=0.0, metavar="F")
-    p.add_argument("--speed", type=float, default=1.0, metavar="M")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p = sub.add_parser(
+        "evaluate",
+        help="success rate and confusion on a data set split",
+        description=(
+            "Recognize every recording of a data set split, optionally occluded or replayed "
+            "faster or slower, and print the success rate, the undecided count, the mean "
+            "fraction of the movement seen at the decision and the confusion matrix."
+        ),
+    )
+    p.add_argument("models", metavar="MODEL_DIR", help="a model set written by clp train")
+    p.add_argument("dataset", metavar="DATASET_DIR", help="data set folder (a manifest.json)")
+    p.add_argument(
+        "--split", default="test", choices=["train", "test", "all"], help="recordings to use"
+    )
+    p.add_argument("--threshold", type=float, default=4.0, help=THRESHOLD_HELP)
+    p.add_argument(
+        "--occlusion",
+        default="none",
+        choices=["none", "begin", "middle", "end"],
+        help="where in the movement the wrist marker is hidden",
+    )
+    p.add_argument(
+        "--occluded-fraction",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="fraction of the movement's duration hidden, in [0, 1)",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="M",
+        help="replay speed, a multiple of the recorded one (2: twice as fast)",
+    )
+    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help=WORKERS_HELP)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
 
@@ -49,7 +98,12 @@ def train_with_progress(dataset_dir: str, out: str, seed: int = 0, workers: int 
     dataset = read_dataset(dataset_dir)
     config = TrainingConfig()
     total = len(dataset.actions) if workers > 1 else len(dataset.actions) * config.max_epochs
-    bar = tqdm(total=total, desc="training", unit="action" if workers > 1 else "epoch")
+    bar = tqdm(
+        total=total,
+        desc="training",
+        unit="action" if workers > 1 else "epoch",
+        disable=not logger.isEnabledFor(logging.INFO),
+    )
 
     def progress(action: str, epoch: int, score: float) -> None:
         bar.set_postfix_str(f"{action} epoch {epoch} val nMSE {score:.4f}")
@@ -64,6 +118,8 @@ def train_with_progress(dataset_dir: str, out: str, seed: int = 0, workers: int 
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    import numpy as np
+
     model_set = train_with_progress(args.dataset, args.out, args.seed, args.workers)
     for name in model_set.actions:
         m = model_set.models[name]
@@ -73,11 +129,13 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{m.validation_nmse:.4f}, RFs {rfs}, goal offset "
             f"{np.array2string(m.goal_offset, precision=3)}"
         )
-    print(f"wrote {args.out}")
+    logger.info("wrote %s", args.out)
     return 0
 
 
 def cmd_recognize(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from clp.model_io import load_model_set
     from clp.recognition import RecognitionConfig, recognize
     from clp.recordings import read_recording

@@ -11,9 +11,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import logging
 import os
 import sys
 from collections.abc import Sequence
+
+logger = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,8 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "observed and generation errors (DTW distance, swept error area)."
         ),
     )
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the report to")
+    p.add_argument(
+        "--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes to use"
+    )
     p.add_argument("--quick", action="store_true", help="two folds on every 5th sample")
     p.add_argument("--stride", type=int, metavar="N", help="use every N-th sample (default 1)")
     p.set_defaults(func=cmd_lasa)
@@ -63,7 +68,13 @@ def cmd_lasa(args: argparse.Namespace) -> int:
     if args.stride is not None:
         config = replace(config, stride=args.stride)
     demos = load_lasa()
-    bar = tqdm(total=len(config.folds), desc="LASA folds", unit="fold", file=sys.stderr)
+    bar = tqdm(
+        total=len(config.folds),
+        desc="LASA folds",
+        unit="fold",
+        file=sys.stderr,
+        disable=not logger.isEnabledFor(logging.INFO),
+    )
 
     def progress(k: int, fold: dict) -> None:
         t = fold["times"]
@@ -84,5 +95,5 @@ def cmd_lasa(args: argparse.Namespace) -> int:
     for key, title in (("single", "26 single-pattern"), ("all", "all 30")):
         acc = {m: r["accuracy"][-1] for m, r in rep["recognition"][key].items()}
         print(f"{title}: accuracy at 100% " + ", ".join(f"{m} {v:.2f}" for m, v in acc.items()))
-    print(f"wrote {args.out}/LASA.md in {rep['times']['total']:.0f} s")
+    logger.info("wrote %s/LASA.md in %.0f s", args.out, rep["times"]["total"])
     return 0

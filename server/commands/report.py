@@ -7,10 +7,13 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import shlex
 import sys
 import time
+
+logger = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -23,10 +26,12 @@ def register(sub: argparse._SubParsersAction) -> None:
             "for CLPs and the DMP/DTW baselines; writes REPORT.md, report.json and PNGs."
         ),
     )
-    p.add_argument("models", metavar="MODEL_DIR")
-    p.add_argument("dataset", metavar="DATASET_DIR")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("models", metavar="MODEL_DIR", help="a model set written by clp train")
+    p.add_argument("dataset", metavar="DATASET_DIR", help="data set whose test split is used")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the report to")
+    p.add_argument(
+        "--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes to use"
+    )
     p.add_argument(
         "--quick", action="store_true", help="coarse grids on a quarter of the test split"
     )
@@ -57,7 +62,13 @@ def cmd_report(args: argparse.Namespace) -> int:
         config = replace(config, baseline_stride=args.baseline_stride)
     if args.no_baselines:
         config = replace(config, baselines=False)
-    bar = tqdm(desc="report", unit="trace", file=sys.stderr, mininterval=1.0)
+    bar = tqdm(
+        desc="report",
+        unit="trace",
+        file=sys.stderr,
+        mininterval=1.0,
+        disable=not logger.isEnabledFor(logging.INFO),
+    )
 
     def progress(n: int, total: int) -> None:
         bar.total = total
@@ -79,7 +90,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     clp = rep["clp"]
     print(
         f"CLP: success {clp['success_rate']:.3f}, undecided {clp['undecided']}, mean decision "
-        f"fraction {clp['mean_decision_fraction']:.3f} (n = {rep['n_test']}); "
-        f"wrote {args.out}/REPORT.md in {time.perf_counter() - t0:.0f} s"
+        f"fraction {clp['mean_decision_fraction']:.3f} (n = {rep['n_test']})"
     )
+    logger.info("wrote %s/REPORT.md in %.0f s", args.out, time.perf_counter() - t0)
     return 0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import sys
 
 logger = logging.getLogger(__name__)
 
@@ -18,10 +17,10 @@ def register(sub: argparse._SubParsersAction) -> None:
             "backend (default: EGL, falling back to OSMesa)."
         ),
     )
-    p.add_argument("out", metavar="OUT.png")
+    p.add_argument("out", metavar="OUT.png", help="the PNG to write")
     p.add_argument("--eyes-closed", action="store_true", help="render with the eyelids shut")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=480)
+    p.add_argument("--width", type=int, default=640, help="image width (pixels)")
+    p.add_argument("--height", type=int, default=480, help="image height (pixels)")
     p.add_argument(
         "--camera",
         default="overview",
@@ -33,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="show the counter action to this action (with --object) after --seconds, "
         "the actor's wrist (a skin-coloured ball) at the end of its own action",
     )
-    p.add_argument("--object", choices=["LO", "RO"], default="LO")
+    p.add_argument("--object", choices=["LO", "RO"], default="LO", help="the object of --action")
     p.add_argument("--seconds", type=float, default=2.0, help="time after the decision (s)")
     p.add_argument("--no-shadows", action="store_true", help="faster on a software renderer")
     p.set_defaults(func=cmd_render_scene)
@@ -54,13 +53,9 @@ def cmd_render_scene(args: argparse.Namespace) -> int:
         robot.run(args.seconds)
     if args.eyes_closed:
         robot.set_eyelids(0.0)
-    try:
-        renderer = SceneRenderer(robot.model, args.width, args.height, shadows=not args.no_shadows)
-    except RuntimeError as exc:
-        sys.stderr.write(f"clp: error: {exc}\n")
-        return 1
+    renderer = SceneRenderer(robot.model, args.width, args.height, shadows=not args.no_shadows)
     with renderer:
         image = renderer.render(robot.data, args.camera)
     path = save_png(image, args.out)
-    sys.stdout.write(f"{path}\n")
+    logger.info("wrote %s", path)
     return 0

@@ -50,5 +50,5 @@ def test_recognize_prints_signals_and_decision(trained, small_dataset, capsys):
 
 
 def test_bad_paths_give_a_clear_error(tmp_path, capsys):
-    assert main(["evaluate", str(tmp_path / "none"), str(tmp_path / "none")]) == 2
+    assert main(["evaluate", str(tmp_path / "none"), str(tmp_path / "none")]) == 1
     assert "not a model set" in capsys.readouterr().err

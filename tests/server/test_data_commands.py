@@ -138,3 +138,16 @@ def test_import_c3d_errors_are_value_errors(tmp_path, extra, message):
     with pytest.raises(ValueError, match=message):
         run(*argv, *extra, "--out", str(tmp_path / "o.csv"))
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_clp_import_c3d_says_what_it_wrote_and_a_bad_label_exits_1(tmp_path, capsys):
+    write_c3d(tmp_path / "trial.c3d")
+    out = tmp_path / "trial.csv"
+    argv = ["import-c3d", str(tmp_path / "trial.c3d"), "--wrist", "RWRIST", "--out", str(out)]
+    assert cli.main([*argv, "--object", "LO=CUP1"]) == 0
+    assert capsys.readouterr().err == f"wrote {out}: 10 frames, 1 objects\n"
+    assert cli.main(["-q", *argv, "--object", "LO=CUP1"]) == 0
+    assert capsys.readouterr().err == ""
+    assert cli.main([*argv, "--object", "LO=NOPE"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("clp: error: ") and "'NOPE'" in err and err.count("\n") == 1

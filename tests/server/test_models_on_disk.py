@@ -51,7 +51,7 @@ def test_clp_serve_refuses_a_damaged_model_set_in_one_clear_line(model_set, tmp_
         env=env,
         timeout=120,
     )
-    assert run.returncode == 2, run.stderr[-2000:]
+    assert run.returncode == 1, run.stderr[-2000:]
     assert "cannot load the models" in run.stderr and "checksum does not match" in run.stderr
     assert "Traceback" not in run.stderr
 
