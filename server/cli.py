@@ -81,13 +81,21 @@ Larger Υ decides later and more surely; the default is 4."""
 
 EPILOG = """\
 exit status: 0 success, 1 data or runtime error, 2 usage error.
+
 environment: CLP_HOME is the folder clp serve writes models and uploads to
 (default ~/.local/share/clp-game); CLP_<SETTING> overrides a server setting
 (docs/server.md)."""
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Appends an option's default to its help, unless the help already states one."""
+class HelpFormatter(argparse.HelpFormatter):
+    """Wraps descriptions paragraph by paragraph; appends an option's default to its help,
+    unless the help already states one."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = text.split("\n\n")
+        return "\n\n".join(
+            super(HelpFormatter, self)._fill_text(p, width, indent) for p in paragraphs
+        )
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
@@ -221,8 +229,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; its exit status."""
     configure_logging(0)  # until the options are read: an error while parsing is logged too
     parser = build_parser()
+    command = "this command"
     try:
         args = parser.parse_args(argv)
+        command = " ".join(["clp", args.command or "", getattr(args, "bench", None) or ""]).strip()
         configure_logging(args.verbose - args.quiet)
         if not getattr(args, "func", None):
             parser.print_help(sys.stderr)
@@ -234,9 +244,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         logger.debug("import failed", exc_info=True)
         logger.error(
-            "%s is not installed; this command needs the [%s] extra: pip install 'clp-game[%s]'",
-            exc.name,
+            "%s needs the [%s] extra (%s is not installed): pip install 'clp-game[%s]'",
+            command,
             extra,
+            exc.name,
             extra,
         )
         return 1

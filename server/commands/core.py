@@ -11,7 +11,7 @@ import sys
 logger = logging.getLogger(__name__)
 
 THRESHOLD_HELP = "decision threshold Υ: decide once rs_top1 / rs_top2 exceeds it"
-WORKERS_HELP = "processes to use (1: this one)"
+WORKERS_HELP = "number of processes; 1 works in this one"
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -59,6 +59,7 @@ def load_lasa(shapes: Sequence[str] | None = None) -> list:
 def cmd_lasa(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    import matplotlib  # noqa: F401  (the figures need it: fail now, not after the folds)
     from tqdm import tqdm
 
     from clp.lasa import LasaConfig, run_benchmark

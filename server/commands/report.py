@@ -48,6 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def cmd_report(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    import matplotlib  # noqa: F401  (the figures need it: fail now, not after the sweeps)
     from tqdm import tqdm
 
     from clp.model_io import load_model_set

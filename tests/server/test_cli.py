@@ -102,7 +102,7 @@ def test_a_missing_extra_names_the_pip_line(monkeypatch, capsys):
     assert cli.main(["serve", "--no-scene"]) == 1
     err = capsys.readouterr().err
     assert err == (
-        "clp: error: uvicorn is not installed; this command needs the [game] extra: "
+        "clp: error: clp serve needs the [game] extra (uvicorn is not installed): "
         "pip install 'clp-game[game]'\n"
     )
 
@@ -111,7 +111,10 @@ def test_a_missing_extra_while_parsing_a_deferred_command(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "httpx", None)
     monkeypatch.delitem(sys.modules, "server.bench.server", raising=False)
     assert cli.main(["bench", "server", "--help"]) == 1
-    assert "pip install 'clp-game[game]'" in capsys.readouterr().err
+    assert capsys.readouterr().err == (
+        "clp: error: this command needs the [game] extra (httpx is not installed): "
+        "pip install 'clp-game[game]'\n"
+    )
 
 
 def test_every_extra_names_modules_the_project_lists():
