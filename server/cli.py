@@ -263,12 +263,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def entry_point() -> None:
-    """The ``clp`` console script: numba's compiled kernels cached outside the package."""
-    from server.paths import cache_dir
+    """The ``clp`` console script: an installed one caches numba's kernels outside the package."""
+    from server.paths import numba_cache_dir
 
-    folder = cache_dir()
-    if folder is not None:
-        os.environ.setdefault("NUMBA_CACHE_DIR", str(folder / "numba"))
+    folder = numba_cache_dir()
+    if folder is not None:  # before numba is imported, and inherited by worker processes
+        os.environ.setdefault("NUMBA_CACHE_DIR", str(folder))
     sys.exit(main())
 
 

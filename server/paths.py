@@ -14,10 +14,10 @@ user folder rather than the working directory: a model set takes 15–30 s to
 train and is then found from whatever folder ``clp serve`` starts in, and
 starting it leaves nothing behind there. Never inside the installed package.
 
-Caches that can be rebuilt (the compiled MuJoCo scene, numba's compiled
-kernels when run as ``clp``) go to :func:`cache_dir`: ``$CLP_CACHE_DIR``, else
-``$XDG_CACHE_HOME/clp-game`` (``~/.cache/clp-game``); ``CLP_CACHE_DIR=off``
-disables them.
+Caches that can be rebuilt (the compiled MuJoCo scene, and numba's compiled
+kernels when an installed ``clp`` runs) go to :func:`cache_dir`:
+``$CLP_CACHE_DIR``, else ``$XDG_CACHE_HOME/clp-game`` (``~/.cache/clp-game``);
+``CLP_CACHE_DIR=off`` disables them.
 """
 
 from __future__ import annotations
@@ -60,6 +60,21 @@ def data_home() -> Path:
         return Path(configured).expanduser()
     base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(base) / APP_NAME
+
+
+def is_checkout() -> bool:
+    """Whether the code runs from a source checkout (an editable install) rather than a wheel."""
+    return (SOURCE_ROOT / "pyproject.toml").is_file()
+
+
+def numba_cache_dir() -> Path | None:
+    """Where an installed ``clp`` keeps numba's compiled kernels, instead of the package.
+
+    None in a source checkout, where numba keeps them beside the sources
+    (``clp/__pycache__``, shared with the tests), or when caches are off.
+    """
+    folder = cache_dir()
+    return None if folder is None or is_checkout() else folder / "numba"
 
 
 def cache_dir() -> Path | None:
