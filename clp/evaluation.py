@@ -15,6 +15,14 @@ the speed rule on the offline-smoothed recording):
   recording still undecided then stays undecided.
 
 Speed (§VI): the time stamps are divided by the multiplier M, positions kept.
+
+The observation ends where the movement ends (§IV.B: every recording, test
+included, is truncated where the speed falls below the threshold): samples
+after the end are dropped, so a recognizer cannot use the rest at the goal,
+and a decision that comes only then is no decision. ``observe_rest`` keeps
+them for comparison; a decision after the end is then counted as *late*, not
+as a success. The rest before the onset is kept: the recognizer finds the
+onset itself, causally.
 """
 
 from __future__ import annotations
@@ -36,6 +44,9 @@ Array = NDArray[np.float64]
 
 OCCLUSIONS = ("none", "begin", "middle", "end")
 
+LATE_TOLERANCE = 1e-6
+"""A decision fraction above 1 + this is after the movement's end (late)."""
+
 
 @dataclass(frozen=True)
 class Condition:
@@ -47,6 +58,9 @@ class Condition:
     """Fraction F of the movement's duration that is hidden."""
     speed: float = 1.0
     """Speed multiplier M: time stamps are divided by it."""
+    observe_rest: bool = False
+    """Keep the samples after the movement's end (the rest at the goal). By
+    default the observation ends where the movement ends, as in §IV.B."""
 
     def __post_init__(self) -> None:
         if self.occlusion not in OCCLUSIONS:
@@ -67,7 +81,8 @@ def movement_bounds(t: Array, x: Array, model_set: ModelSet) -> tuple[float, flo
 def apply_condition(
     t: Array, x: Array, bounds: tuple[float, float], condition: Condition
 ) -> tuple[Array, Array, tuple[float, float]]:
-    """Transform an observation: speed first, then occlusion (NaN rows).
+    """Transform an observation: speed first, then the cut at the movement's end, then
+    occlusion (NaN rows).
 
     Returns:
         (t, x, (onset, end)) of the transformed observation.
@@ -75,6 +90,9 @@ def apply_condition(
     t = np.asarray(t, dtype=float) / condition.speed
     onset, end = bounds[0] / condition.speed, bounds[1] / condition.speed
     x = np.array(x, dtype=float, copy=True)
+    if not condition.observe_rest:
+        keep = t <= end + 1e-9
+        t, x = t[keep], x[keep]
     frac = condition.occluded_fraction
     if condition.occlusion != "none" and frac > 0:
         dur = end - onset
@@ -161,9 +179,14 @@ class Outcome:
     """(t_decision − onset) / duration, or None if undecided."""
 
     @property
+    def late(self) -> bool:
+        """Decided only after the movement had ended (possible only when the rest is observed)."""
+        return is_late(self.decision_fraction)
+
+    @property
     def correct(self) -> bool:
-        """Decided and right."""
-        return self.predicted_label == self.true_label
+        """Decided in time (by the movement's end) and right."""
+        return self.predicted_label == self.true_label and not self.late
 
 
 @dataclass(frozen=True)
@@ -173,7 +196,8 @@ class EvaluationResult:
     labels: tuple[str, ...]
     outcomes: tuple[Outcome, ...]
     confusion: Array = field(repr=False)
-    """Counts, shape (n_labels, n_labels + 1): true label × predicted (last column undecided)."""
+    """Counts, shape (n_labels, n_labels + 2): true label × label decided in time, then
+    the columns ``late`` (decided after the movement's end) and ``undecided``."""
 
     @property
     def n(self) -> int:
@@ -191,9 +215,24 @@ class EvaluationResult:
         return sum(o.predicted_label is None for o in self.outcomes)
 
     @property
+    def late(self) -> int:
+        """Number of recordings decided only after the movement's end (not successes)."""
+        return sum(o.late for o in self.outcomes)
+
+    @property
     def mean_decision_fraction(self) -> float | None:
-        """Mean of the decision fractions over decided recordings."""
+        """Mean of the decision fractions over decided recordings (late ones included)."""
         fr = [o.decision_fraction for o in self.outcomes if o.decision_fraction is not None]
+        return float(np.mean(fr)) if fr else None
+
+    @property
+    def mean_success_fraction(self) -> float | None:
+        """Mean of the decision fractions over the successes (≤ 1 by definition)."""
+        fr = [
+            o.decision_fraction
+            for o in self.outcomes
+            if o.correct and o.decision_fraction is not None
+        ]
         return float(np.mean(fr)) if fr else None
 
     def to_dict(self) -> dict:
@@ -201,14 +240,26 @@ class EvaluationResult:
         return {
             "n": self.n,
             "success_rate": self.success_rate,
+            "late": self.late,
             "undecided": self.undecided,
             "mean_decision_fraction": self.mean_decision_fraction,
+            "mean_success_fraction": self.mean_success_fraction,
             "confusion": {
                 "labels": list(self.labels),
-                "columns": [*self.labels, "undecided"],
+                "columns": [*self.labels, "late", "undecided"],
                 "matrix": self.confusion.astype(int).tolist(),
             },
         }
+
+
+def decision_fraction(t_decision: float, onset: float, end: float) -> float:
+    """How far into the movement a decision came: (t − onset) / (end − onset); > 1 is late."""
+    return (t_decision - onset) / max(end - onset, 1e-9)
+
+
+def is_late(fraction: float | None) -> bool:
+    """A decision at this fraction of the movement came after its end."""
+    return fraction is not None and fraction > 1 + LATE_TOLERANCE
 
 
 def outcomes_from_traces(
@@ -236,15 +287,18 @@ def result_from_decisions(
 ) -> EvaluationResult:
     """Metrics of given (hypothesis index, decision time) per trace."""
     index = {lab: i for i, lab in enumerate(labels)}
-    confusion = np.zeros((len(labels), len(labels) + 1))
+    late, undecided = len(labels), len(labels) + 1
+    confusion = np.zeros((len(labels), len(labels) + 2))
     outcomes = []
     for tr, (k, t_dec) in zip(traces, decisions, strict=True):
         pred = labels[k] if k is not None else None
         frac = None
         if t_dec is not None:
-            frac = (t_dec - tr.onset) / max(tr.end - tr.onset, 1e-9)
-        outcomes.append(Outcome(tr.name, tr.true_label, pred, frac))
-        confusion[index[tr.true_label], index[pred] if pred is not None else len(labels)] += 1
+            frac = decision_fraction(t_dec, tr.onset, tr.end)
+        outcome = Outcome(tr.name, tr.true_label, pred, frac)
+        outcomes.append(outcome)
+        column = undecided if pred is None else late if outcome.late else index[pred]
+        confusion[index[tr.true_label], column] += 1
     return EvaluationResult(tuple(labels), tuple(outcomes), confusion)
 
 

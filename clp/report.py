@@ -42,7 +42,13 @@ from clp.evaluation import (
     trace,
 )
 from clp.learning import ModelSet
-from clp.recognition import RecognitionConfig, hypothesis_labels, recognition_signals, recognize
+from clp.recognition import (
+    RecognitionConfig,
+    error_time_constant,
+    hypothesis_labels,
+    recognition_signals,
+    recognize,
+)
 from clp.recordings import Dataset, Recording
 from clp.sweeps import (
     METHODS,
@@ -109,6 +115,10 @@ class ReportConfig:
     """Use every n-th of those for the baselines (and the side-by-side CLP figures)."""
     baselines: bool = True
     """Train and run the DMP and DTW baselines."""
+    observe_rest: bool = False
+    """Observe the rest after each movement too (a comparison; a decision after the
+    movement's end then counts as late). By default every observation ends where
+    its movement ends, as in §IV.B."""
 
     def __post_init__(self) -> None:
         if self.test_stride < 1 or self.baseline_stride < 1:
@@ -137,6 +147,7 @@ def _summary(result: EvaluationResult) -> dict[str, Any]:
     return {
         "n": result.n,
         "success_rate": result.success_rate,
+        "late": result.late,
         "undecided": result.undecided,
         "mean_decision_fraction": result.mean_decision_fraction,
     }
@@ -145,20 +156,22 @@ def _summary(result: EvaluationResult) -> dict[str, Any]:
 def _jobs(config: ReportConfig, model_set: ModelSet, methods: Sequence[str], subset) -> dict:
     """Named jobs: (method, kind, value) → Job."""
     base = RecognitionConfig(threshold=config.threshold)
+    rest = config.observe_rest
+    plain = Condition(observe_rest=rest)
     jobs: dict[tuple[str, str, float], Job] = {}
     for m in methods:
         rec = () if m == "CLP" else subset
-        jobs[(m, "plain", 0.0)] = Job(m, Condition(), base, rec)
+        jobs[(m, "plain", 0.0)] = Job(m, plain, base, rec)
         for scen in SCENARIOS:
             for f in config.occluded_fractions:
                 if f > 0:
-                    jobs[(m, scen, f)] = Job(m, Condition(scen, f), base, rec)
+                    jobs[(m, scen, f)] = Job(m, Condition(scen, f, observe_rest=rest), base, rec)
         for s in config.speeds:
             if s != 1.0:
-                jobs[(m, "speed", s)] = Job(m, Condition(speed=s), base, rec)
+                jobs[(m, "speed", s)] = Job(m, Condition(speed=s, observe_rest=rest), base, rec)
     onset = model_set.online_onset_speed or model_set.onset_speed
     for k in config.onset_factors:
-        jobs[("CLP", "onset", k)] = Job("CLP", Condition(), replace(base, onset_speed=k * onset))
+        jobs[("CLP", "onset", k)] = Job("CLP", plain, replace(base, onset_speed=k * onset))
     return jobs
 
 
@@ -219,6 +232,12 @@ def compute_report(
     out: dict[str, Any] = {
         "dataset": dataset.name,
         "model_set": model_set.dataset_name,
+        "recognition": {
+            "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
+            "causal_window_s": model_set.smoothing.causal_window_s,
+            "online_onset_speed": model_set.online_onset_speed or model_set.onset_speed,
+            "tuned_on": None if model_set.tuning is None else model_set.tuning.get("split"),
+        },
         "labels": labels,
         "methods": list(methods),
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()},
@@ -265,7 +284,7 @@ def compute_report(
             bu, bs = best_threshold(config.threshold_grid, grid)
             best_u.append(bu)
             best_s.append(bs)
-            cond = Condition(scen, f) if f > 0 else Condition()
+            cond = Condition(scen, f, observe_rest=config.observe_rest)
             seen = [
                 seen_mask(test[pos[tr.name]], model_set, cond, bounds_of[tr.name]) for tr in trs
             ]
@@ -425,8 +444,8 @@ def _fig3(out: Path, model_set: ModelSet, test, traces, labels, threshold) -> li
 def _fig4(out: Path, summary: dict, labels: Sequence[str]) -> None:
     plt = _plt()
     mat = np.array(summary["confusion"]["matrix"])
-    cols = [*labels, "undecided"]
-    fig, ax = plt.subplots(figsize=(7.5, 6))
+    cols = [*labels, "late", "undecided"]
+    fig, ax = plt.subplots(figsize=(8, 6))
     im = ax.imshow(mat, cmap="Blues")
     for i in range(mat.shape[0]):
         for j in range(mat.shape[1]):
@@ -648,6 +667,31 @@ def report_markdown(rep: dict, command: str = "") -> str:
     ]
     if command:
         lines += ["```sh", command, "```", ""]
+    rc = rep.get("recognition", {})
+    if rep["config"].get("observe_rest"):
+        protocol = (
+            "**Not the paper's protocol**: every observation includes the rest after the "
+            "movement; a decision after the movement's end is counted as *late*, not as a "
+            "success."
+        )
+    else:
+        protocol = (
+            "Protocol (§IV.B): every observation ends where its movement ends (the speed "
+            "rule of training), so a decision must come before the end of the reach; "
+            "'undecided' includes every recording not decided by then."
+        )
+    lines += [protocol, ""]
+    if rc:
+        source = (
+            "chosen by cross-validation on the training split (`clp tune`)"
+            if rc.get("tuned_on") == "train"
+            else "the library defaults (not tuned for this model set)"
+        )
+        lines += [
+            f"Recognition defaults: τ = {rc['error_time_constant']:g} s, causal window "
+            f"{rc['causal_window_s']:g} s, onset speed {rc['online_onset_speed']:.4g}; {source}.",
+            "",
+        ]
     lines += [
         "## §IV Recognition (Fig. 3, Fig. 4)",
         "",
@@ -655,14 +699,15 @@ def report_markdown(rep: dict, command: str = "") -> str:
         "",
         "![Fig. 3b–e](fig3_signals.png)",
         "",
-        f"At Υ = {u:g}: success **{clp['success_rate']:.3f}**, undecided {clp['undecided']}, "
+        f"At Υ = {u:g}: success **{clp['success_rate']:.3f}**, late {clp.get('late', 0)}, "
+        f"undecided {clp['undecided']}, "
         f"mean decision fraction **{_f(clp['mean_decision_fraction'])}** (paper: 0.85 before "
         "half of the movement on average).",
         "",
         "![Fig. 4](fig4_confusion.png)",
         "",
     ]
-    cols = [*labels, "und."]
+    cols = [*labels, "late", "und."]
     lines += _table(
         ["true \\ decided", *cols],
         [
@@ -679,12 +724,21 @@ def report_markdown(rep: dict, command: str = "") -> str:
     ]
     side = rep["side_by_side"]
     lines += _table(
-        ["method", "n", "success", "undecided", "mean decision fraction", "success, forced"],
+        [
+            "method",
+            "n",
+            "success",
+            "late",
+            "undecided",
+            "mean decision fraction",
+            "success, forced",
+        ],
         [
             [
                 m,
                 side[m]["plain"]["n"],
                 _f(side[m]["plain"]["success_rate"]),
+                side[m]["plain"].get("late", 0),
                 side[m]["plain"]["undecided"],
                 _f(side[m]["plain"]["mean_decision_fraction"]),
                 _f(side[m]["forced"]["success_rate"]),
@@ -728,6 +782,8 @@ def report_markdown(rep: dict, command: str = "") -> str:
     rows = []
     for scen in SCENARIOS:
         rows.append([f"{scen}: success", *(_f(v, 2) for v in _success(occ[scen]["CLP_all"]))])
+        rows.append([f"{scen}: undecided", *(r["undecided"] for r in occ[scen]["CLP_all"])])
+        rows.append([f"{scen}: late", *(r.get("late", 0) for r in occ[scen]["CLP_all"])])
         rows.append([f"{scen}: best Υ", *(f"{v:g}" for v in occ[scen]["best_threshold"])])
         rows.append([f"{scen}: best success", *(_f(v, 2) for v in occ[scen]["best_success"])])
     lines += _table(["occluded", *pct], rows)
@@ -763,6 +819,8 @@ def report_markdown(rep: dict, command: str = "") -> str:
         rows.append(
             [f"{m}: decision fraction", *(_f(r["mean_decision_fraction"], 2) for r in sp[m])]
         )
+        rows.append([f"{m}: undecided", *(r["undecided"] for r in sp[m])])
+        rows.append([f"{m}: late", *(r.get("late", 0) for r in sp[m])])
     lines += _table(["M", *(f"{s:g}" for s in sp["speeds"])], rows)
     cfg = rep["config"]
     lines += [

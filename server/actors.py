@@ -13,6 +13,7 @@ time stamps in the observation's own clock (the recording's, or the loop's).
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,8 +73,10 @@ class ReplayActor:
             bounds = movement_bounds(recording.t, recording.wrist, model_set)
         except ValueError:
             bounds = (float(recording.t[0]), float(recording.t[-1]))
+        # The actor rests at the goal after the reach: the replay keeps it (the score
+        # counts a decision after the reach's end as late).
         self.t, self.x, self.bounds = apply_condition(
-            recording.t, recording.wrist, bounds, condition
+            recording.t, recording.wrist, bounds, replace(condition, observe_rest=True)
         )
         self.start = start
         self._next = 0

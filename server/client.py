@@ -40,6 +40,8 @@ class PlayResult:
     decision: str | None
     decision_t: float | None
     fraction: float | None
+    late: bool
+    """Decided only after the reach had ended (not right)."""
     correct: bool
     blinked: bool
     counter_action: str | None
@@ -70,7 +72,15 @@ class PlayResult:
                     did += f", hand {100 * self.reach_error:.1f} cm from its goal"
                 if self.reach_time is not None:
                     did += f" after {self.reach_time:.2f} s"
-        verdict = "right" if self.correct else ("undecided" if self.decision is None else "wrong")
+        verdict = (
+            "right"
+            if self.correct
+            else "undecided"
+            if self.decision is None
+            else "late"
+            if self.late
+            else "wrong"
+        )
         truth = self.truth or "unlabelled"
         return f"{self.name} [{truth}]: {did} — {verdict}"
 
@@ -80,11 +90,13 @@ def summary(results: Sequence[PlayResult]) -> dict[str, Any]:
     n = len(results)
     right = sum(r.correct for r in results)
     undecided = sum(r.decision is None for r in results)
+    late = sum(r.late for r in results)
     fractions = [r.fraction for r in results if r.fraction is not None]
     return {
         "n": n,
         "right": right,
-        "wrong": n - right - undecided,
+        "wrong": n - right - undecided - late,
+        "late": late,
         "undecided": undecided,
         "success_rate": right / max(n, 1),
         "mean_decision_fraction": float(np.mean(fractions)) if fractions else None,
@@ -224,6 +236,7 @@ class GameClient:
             decision=cycle["decision"],
             decision_t=cycle["decision_t"],
             fraction=cycle["fraction"],
+            late=bool(cycle["late"]),
             correct=bool(cycle["correct"]),
             blinked=bool(cycle["blinked"]),
             counter_action=cycle["counter_action"],

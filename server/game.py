@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from clp.evaluation import movement_bounds
+from clp.evaluation import decision_fraction, is_late, movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import Decision, OnlineRecognizer, RecognitionConfig
 from server.robot.controller import counter_action
@@ -109,9 +109,14 @@ class CycleResult:
     """Seconds from the decision until the hand was within ``reach_tolerance``."""
 
     @property
+    def late(self) -> bool:
+        """Decided only after the reach had ended (the paper's protocol: not a success)."""
+        return self.decision is not None and is_late(self.fraction)
+
+    @property
     def correct(self) -> bool:
-        """Decided and equal to the truth."""
-        return self.decision is not None and self.decision == self.truth
+        """Decided by the end of the reach and equal to the truth."""
+        return self.decision is not None and self.decision == self.truth and not self.late
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -123,6 +128,7 @@ class CycleResult:
             "decision": self.decision,
             "decision_t": self.decision_t,
             "fraction": self.fraction,
+            "late": self.late,
             "correct": self.correct,
             "blinked": self.blinked,
             "counter_action": self.counter_action,
@@ -138,6 +144,8 @@ class Score:
 
     right: int = 0
     wrong: int = 0
+    late: int = 0
+    """Decided only after the reach had ended."""
     undecided: int = 0
     fractions: list[float] = field(default_factory=list)
 
@@ -145,6 +153,8 @@ class Score:
         """Count a finished cycle."""
         if cycle.decision is None:
             self.undecided += 1
+        elif cycle.late:
+            self.late += 1
         elif cycle.correct:
             self.right += 1
         else:
@@ -162,6 +172,7 @@ class Score:
         return {
             "right": self.right,
             "wrong": self.wrong,
+            "late": self.late,
             "undecided": self.undecided,
             "mean_decision_percent": self.mean_decision_percent,
         }
@@ -480,7 +491,7 @@ class Game:
         self.phase = "decided"
         if self._bounds is not None:
             onset, end = self._bounds
-            self._decision_fraction = (d.t - onset) / max(end - onset, 1e-9)
+            self._decision_fraction = decision_fraction(d.t, onset, end)
         events: list[Event] = [
             {
                 "type": "decision",
@@ -489,6 +500,7 @@ class Game:
                 "object": d.object,
                 "label": d.label,
                 "fraction": self._decision_fraction,
+                "late": is_late(self._decision_fraction),
                 "signals": d.signals.tolist(),
             },
             self._phase_event(),
@@ -553,7 +565,7 @@ class Game:
             onset, end = movement_bounds(t, x, self.model_set)
         except ValueError:
             return None
-        return (d.t - onset) / max(end - onset, 1e-9)
+        return decision_fraction(d.t, onset, end)
 
     def _finish(self) -> list[Event]:
         truth, source = self._truth()

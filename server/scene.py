@@ -523,6 +523,8 @@ class ClientView:
             verdict = "right" if event["correct"] else "wrong"
             if event["decision"] is None:
                 verdict = "undecided"
+            elif event.get("late"):
+                verdict = "late: decided after the reach had ended"
             self._message = (
                 f"Cycle {event['index']}: you did {event['truth']}, iCub recognized "
                 f"{event['decision'] or 'nothing'} — {verdict}."
@@ -696,13 +698,13 @@ class ClientView:
     def _score_html(snap: GameSnapshot | None) -> str:
         score = {} if snap is None else snap.score
         right, wrong = score.get("right", 0), score.get("wrong", 0)
-        undecided = score.get("undecided", 0)
+        undecided, late = score.get("undecided", 0), score.get("late", 0)
         mean = score.get("mean_decision_percent")
         when = "—" if mean is None else f"{mean:.0f} %"
         return (
             f'<div id="clp-score" data-right="{right}" data-wrong="{wrong}" '
-            f'data-undecided="{undecided}" style="font-size:0.85em">'
-            f"<b>Score</b>: {right} right · {wrong} wrong · {undecided} undecided · "
+            f'data-late="{late}" data-undecided="{undecided}" style="font-size:0.85em">'
+            f"<b>Score</b>: {right} right · {wrong} wrong · {late} late · {undecided} undecided · "
             f"decided at {when} of the movement on average</div>"
         )
 

@@ -232,6 +232,10 @@ class DecisionOut(BaseModel):
     fraction: float | None = Field(
         description="(t − onset) / (end − onset) of the movement (speed rule), or null."
     )
+    late: bool = Field(
+        description="Decided after the movement's end (fraction > 1): not a success under "
+        "the paper's protocol, where the observation ends with the movement."
+    )
 
 
 class RolloutsOut(BaseModel):
@@ -363,8 +367,9 @@ class ReplayRequest(BaseModel):
 class ScoreOut(BaseModel):
     """Recognitions right and wrong in a session."""
 
-    right: int
+    right: int = Field(description="Decided right, by the end of the reach.")
     wrong: int
+    late: int = Field(description="Decided only after the reach had ended (not right).")
     undecided: int
     mean_decision_percent: float | None = Field(
         description="Mean decision time as % of the movement, over decided cycles."

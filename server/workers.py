@@ -38,7 +38,7 @@ import orjson
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from clp.evaluation import movement_bounds
+from clp.evaluation import decision_fraction, is_late, movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, recognize
 from server.json_numbers import rounded
@@ -71,13 +71,14 @@ def recognition_response(
         d = result.decision
         fraction = None
         if movement is not None:
-            fraction = (d.t - movement[0]) / max(movement[1] - movement[0], 1e-9)
+            fraction = decision_fraction(d.t, *movement)
         decision = {
             "action": d.action,
             "object": d.object,
             "label": d.label,
             "t": d.t,
             "fraction": fraction,
+            "late": is_late(fraction),
         }
     rollouts = None
     if include_rollouts and result.onset_time is not None:

@@ -99,8 +99,9 @@ def test_prefix_decision_reads_the_best_hypothesis_at_the_fraction():
 
 def test_success_grid_and_best_threshold():
     t = np.arange(4.0)
-    good = _trace([[0, 0], [0, 1], [0, 2], [0, 3]], t=t, label="a")  # margin grows to 3
-    bad = _trace([[0, 0], [1, 0], [0, 2.5], [0, 2.5]], t=t, label="a")  # wrong first
+    # (The movement ends with the trace: no decision is late.)
+    good = _trace([[0, 0], [0, 1], [0, 2], [0, 3]], t=t, end=3.0, label="a")  # margin grows to 3
+    bad = _trace([[0, 0], [1, 0], [0, 2.5], [0, 2.5]], t=t, end=3.0, label="a")  # wrong first
     labels = ["a", "b"]
     grid = (1.5, np.exp(1.5), np.exp(2.8))
     succ = success_grid([good, bad], labels, grid)

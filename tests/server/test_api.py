@@ -48,6 +48,7 @@ def test_recognize_matches_the_batch_recognizer(client, model_set, recognized_ri
     assert out["decision"]["label"] == expected.decision.label == rec.label
     assert out["decision"]["t"] == expected.decision.t
     assert 0 < out["decision"]["fraction"] < 1.5
+    assert out["decision"]["late"] == (out["decision"]["fraction"] > 1)
     assert out["onset_time"] == expected.onset_time
     signals = np.asarray(out["signals"])
     assert signals.shape == (len(rec.t), 8)

@@ -36,11 +36,17 @@ def test_labels_come_from_the_manifest():
 def test_client_success_rate_equals_evaluate(live, model_set, paper_test):
     with GameClient(live.url) as client:
         results = [client.play(rec, realtime=False) for rec in paper_test]
-    expected = evaluate(model_set, paper_test, Condition(), RecognitionConfig(threshold=4.0))
+    # The game's actor rests at the goal after the reach: the same as observing the rest,
+    # with a decision after the reach's end counted as late.
+    config = RecognitionConfig(threshold=4.0)
+    expected = evaluate(model_set, paper_test, Condition(observe_rest=True), config)
     out = summary(results)
     assert out["n"] == expected.n == len(paper_test)
     assert out["success_rate"] == expected.success_rate
     assert out["undecided"] == expected.undecided
+    assert out["late"] == expected.late
+    # In time the decisions are those of the paper's protocol (observation cut at the end).
+    assert out["success_rate"] == evaluate(model_set, paper_test, Condition(), config).success_rate
     for result, outcome in zip(results, expected.outcomes, strict=True):
         assert result.name == outcome.name
         assert result.truth == outcome.true_label
@@ -49,7 +55,7 @@ def test_client_success_rate_equals_evaluate(live, model_set, paper_test):
         if outcome.decision_fraction is not None:
             assert result.fraction == pytest.approx(outcome.decision_fraction, abs=1e-9)
     assert all(
-        "right" in r.describe() or "wrong" in r.describe() or "undecided" in r.describe()
+        any(v in r.describe() for v in ("right", "wrong", "late", "undecided"))
         for r in results
     )
 

@@ -104,9 +104,13 @@ def test_score_counts():
     score.add(CycleResult(index=1, truth="L(LO)", decision="L(LO)", fraction=0.4, **base))
     score.add(CycleResult(index=2, truth="L(LO)", decision="R(LO)", fraction=0.6, **base))
     score.add(CycleResult(index=3, truth="L(LO)", decision=None, fraction=None, **base))
+    late = CycleResult(index=4, truth="L(LO)", decision="L(LO)", fraction=1.2, **base)
+    assert late.late and not late.correct  # right label, but after the reach had ended
+    score.add(late)
     assert score.to_dict() == {
         "right": 1,
         "wrong": 1,
+        "late": 1,
         "undecided": 1,
-        "mean_decision_percent": pytest.approx(50.0),
+        "mean_decision_percent": pytest.approx(100 * (0.4 + 0.6 + 1.2) / 3),
     }
