@@ -148,6 +148,19 @@ def demonstration(rec: Recording, threshold: float, smoothing: SmoothingConfig) 
     )
 
 
+def demonstrations(
+    recordings: Sequence[Recording], smoothing: SmoothingConfig
+) -> tuple[float, list[Demonstration]]:
+    """The data set's onset/end speed threshold and every recording as a demonstration."""
+    threshold = speed_threshold(peak_speeds(recordings, smoothing), smoothing)
+    return threshold, [demonstration(r, threshold, smoothing) for r in recordings]
+
+
+def length_scale(demos: Sequence[Demonstration]) -> float:
+    """ℓ: the median onset-to-goal distance of the demonstrations."""
+    return float(np.median([np.linalg.norm(d.x[0]) for d in demos]))
+
+
 def training_samples(
     demos: Sequence[Demonstration], config: PrimitiveConfig
 ) -> tuple[Array, Array]:
@@ -257,6 +270,13 @@ class ModelSet:
     offline onset speed, raised above the largest causal speed seen at rest in
     the training recordings (×1.25) so marker noise cannot start it (§V,
     suggestion 1). 0 means ``onset_speed``."""
+    error_time_constant: float = 0.0
+    """τ (s) of the recognizer's error normalisation chosen for this model set
+    on its training split (:func:`clp.tuning.tune`); 0 means the library's
+    default (``clp.recognition.DEFAULT_ERROR_TIME_CONSTANT``)."""
+    tuning: Mapping[str, Any] | None = None
+    """How the recognition defaults were chosen (:meth:`clp.tuning.TuningResult.to_dict`),
+    or None when they were not tuned."""
 
     @property
     def config(self) -> PrimitiveConfig:
@@ -421,6 +441,15 @@ def rest_speed(
     return peak
 
 
+def online_onset_speed(
+    recordings: Sequence[Recording], threshold: float, smoothing: SmoothingConfig
+) -> float:
+    """The speed of the causal onset fit that starts an observation (see
+    ``ModelSet.online_onset_speed``): the offline threshold, raised to 1.25 × the
+    largest causal speed at rest in ``recordings``."""
+    return max(threshold, 1.25 * rest_speed(recordings, threshold, smoothing))
+
+
 def _train_action_portable(*job: Any) -> tuple[dict, dict]:
     """:func:`_train_action` (without progress) in a worker process; returns plain arrays
     and fields."""
@@ -450,10 +479,8 @@ def train_model_set(
     recordings = dataset.train()
     if not recordings:
         raise ValueError(f"data set {dataset.name!r} has no training recordings")
-    threshold = speed_threshold(peak_speeds(recordings, config.smoothing), config.smoothing)
-    demos = [demonstration(r, threshold, config.smoothing) for r in recordings]
-    length_scale = float(np.median([np.linalg.norm(d.x[0]) for d in demos]))
-    primitive = replace(config.primitive, length_scale=length_scale)
+    threshold, demos = demonstrations(recordings, config.smoothing)
+    primitive = replace(config.primitive, length_scale=length_scale(demos))
     rng = np.random.default_rng(seed)
     jobs = []
     for i, action in enumerate(dataset.actions):
@@ -479,9 +506,7 @@ def train_model_set(
     else:
         models = {job[0]: _train_action(*job, progress) for job in jobs}
     return ModelSet(
-        online_onset_speed=max(
-            threshold, 1.25 * rest_speed(recordings, threshold, config.smoothing)
-        ),
+        online_onset_speed=online_onset_speed(recordings, threshold, config.smoothing),
         actions=tuple(dataset.actions),
         objects=tuple(dataset.objects),
         dims=demos[0].x.shape[1],

@@ -94,6 +94,8 @@ def save_model_set(model_set: ModelSet, folder: str | os.PathLike) -> Path:
             "objects": list(model_set.objects),
             "onset_speed": model_set.onset_speed,
             "online_onset_speed": model_set.online_onset_speed,
+            "error_time_constant": model_set.error_time_constant,
+            "tuning": model_set.tuning,
             "primitive": dataclasses.asdict(model_set.primitive),
             "smoothing": dataclasses.asdict(model_set.smoothing),
             "training": dataclasses.asdict(model_set.training),
@@ -147,8 +149,14 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         dims = int(manifest["dims"])
         onset_speed = float(manifest["onset_speed"])
         entries = manifest["models"]
+        error_time_constant = float(manifest.get("error_time_constant", 0.0))
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: missing or bad field ({exc})") from None
+    if not (np.isfinite(error_time_constant) and error_time_constant >= 0):
+        raise ValueError(f"{path}: error_time_constant must be >= 0, got {error_time_constant}")
+    tuning = manifest.get("tuning")
+    if tuning is not None and not isinstance(tuning, dict):
+        raise ValueError(f"{path}: tuning must be an object or null")
     primitive = _config_from_dict(PrimitiveConfig, manifest.get("primitive"), f"{path}: primitive")
     smoothing = _config_from_dict(SmoothingConfig, manifest.get("smoothing"), f"{path}: smoothing")
     training = _config_from_dict(TrainingConfig, manifest.get("training"), f"{path}: training")
@@ -191,4 +199,6 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         training=training,
         dataset_name=str(manifest.get("dataset", "")),
         online_onset_speed=float(manifest.get("online_onset_speed", 0.0)),
+        error_time_constant=error_time_constant,
+        tuning=tuning,
     )

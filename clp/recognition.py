@@ -50,11 +50,11 @@ class RecognitionConfig:
 
     threshold: float = 4.0
     """Υ: decide when rs_top1 / rs_top2 exceeds it (the paper's Υ = 4)."""
-    error_time_constant: float = 0.004
-    """τ (s) of the error normalisation. Smaller τ decides earlier and less
-    surely. 0.004 s puts the paper-protocol decisions before half the
-    movement (see docs/results.md for the sweep); with ℓ ≈ 0.54 m, ℓ τ ≈
-    0.002 m·s, five times sharper than the paper's effective 0.01 m·s."""
+    error_time_constant: float | None = None
+    """τ (s) of the error normalisation; None takes the model set's, which
+    ``clp train`` chooses on the training split (:mod:`clp.tuning`), or
+    :data:`DEFAULT_ERROR_TIME_CONSTANT` for a model set without one. Smaller
+    τ decides earlier and less surely."""
     horizon_s: float = 6.0
     """Length (s) of the mental simulation; later samples compare with its end."""
     onset_speed: float | None = None
@@ -68,7 +68,7 @@ class RecognitionConfig:
     def __post_init__(self) -> None:
         if not self.threshold >= 1:
             raise ValueError(f"threshold must be >= 1, got {self.threshold}")
-        if not self.error_time_constant > 0:
+        if self.error_time_constant is not None and not self.error_time_constant > 0:
             raise ValueError(f"error_time_constant must be > 0, got {self.error_time_constant}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
@@ -76,6 +76,20 @@ class RecognitionConfig:
             raise ValueError(f"onset_backdate must be in [0, 1], got {self.onset_backdate}")
         if self.onset_speed is not None and not self.onset_speed > 0:
             raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
+
+
+DEFAULT_ERROR_TIME_CONSTANT = 0.004
+"""τ (s) for a model set that carries no tuned value. The value ``clp tune``
+chooses on paper-protocol's training split (docs/results.md, with its history);
+with ℓ ≈ 0.54 m, ℓ τ ≈ 0.002 m·s, five times sharper than the paper's effective
+0.01 m·s."""
+
+
+def error_time_constant(config: RecognitionConfig, model_set: ModelSet) -> float:
+    """The τ in force: the config's, else the model set's tuned one, else the default."""
+    return (
+        config.error_time_constant or model_set.error_time_constant or DEFAULT_ERROR_TIME_CONSTANT
+    )
 
 
 @dataclass(frozen=True)
@@ -268,7 +282,7 @@ class OnlineRecognizer:
         self._onset_speed = (
             self.config.onset_speed or model_set.online_onset_speed or model_set.onset_speed
         )
-        self._scale = model_set.length_scale * self.config.error_time_constant
+        self._scale = model_set.length_scale * error_time_constant(self.config, model_set)
         self._n_horizon = int(np.ceil(self.config.horizon_s / model_set.primitive.dt))
         self.reset()
 

@@ -25,7 +25,7 @@ import os
 import re
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path, PurePosixPath
 from types import MappingProxyType
 from typing import Any
@@ -774,11 +774,13 @@ def _parse_manifest(text: str, where: str) -> _Manifest:
     )
 
 
-def read_dataset(folder: str | os.PathLike[str]) -> Dataset:
+def read_dataset(folder: str | os.PathLike[str], splits: Sequence[str] | None = None) -> Dataset:
     """Read a data set folder (``manifest.json`` and the CSVs it lists).
 
     Args:
         folder: the data-set folder.
+        splits: read only the recordings of these splits (e.g. ``("train",)``:
+            the other files are not opened, nor need they exist); None reads all.
 
     Returns:
         The data set, recordings in manifest order.
@@ -796,6 +798,11 @@ def read_dataset(folder: str | os.PathLike[str]) -> Dataset:
     except UnicodeDecodeError:
         raise ValueError(f"{manifest_path} line 1: not UTF-8 text") from None
     m = _parse_manifest(text, str(manifest_path))
+    if splits is not None:
+        unknown = sorted(set(splits) - set(SPLITS))
+        if unknown:
+            raise ValueError(f"unknown split(s) {unknown}; splits are {list(SPLITS)}")
+        m = replace(m, entries=tuple(e for e in m.entries if e.split in splits))
     for e in m.entries:
         if not (root / e.file).is_file():
             raise ValueError(

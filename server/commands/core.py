@@ -11,12 +11,51 @@ import numpy as np
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="learn one CLP per action from a data set's training split")
+    workers = min(2, os.cpu_count() or 1)
+    p = sub.add_parser(
+        "train",
+        help="learn one CLP per action from a data set's training split",
+        description=(
+            "Learn one CLP per action from the training split (test recordings are not "
+            "read), after choosing the recognizer's defaults (τ, causal window) by "
+            "cross-validation over start positions inside the training split (clp tune)."
+        ),
+    )
     p.add_argument("dataset", metavar="DATASET_DIR")
-    p.add_argument("--out", required=True, metavar="MODEL_DIR")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument("--out", required=True, metavar="MODEL_DIR", help="folder to write")
+    p.add_argument("--seed", type=int, default=0, help="seeds training (default 0)")
+    p.add_argument("--workers", type=int, default=workers, help=f"processes (default {workers})")
+    p.add_argument(
+        "--no-tune",
+        action="store_true",
+        help="skip the cross-validation; keep the library's recognition defaults",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "tune",
+        help="choose the recognizer's defaults by cross-validation on the training split",
+        description=(
+            "k-fold cross-validation over start positions inside the training split "
+            "(clp.tuning): τ and the causal window with the best held-out success at Υ "
+            "among those deciding before --max-decision-fraction of the movement on "
+            "average. Reads no test recording; prints the grid and the choice."
+        ),
+    )
+    p.add_argument("dataset", metavar="DATASET_DIR")
+    p.add_argument("--folds", type=int, default=3, help="folds (default 3)")
+    p.add_argument(
+        "--max-decision-fraction",
+        type=float,
+        default=0.5,
+        metavar="F",
+        help="largest acceptable mean decision fraction (default 0.5)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds folds and training (default 0)")
+    p.add_argument("--workers", type=int, default=workers, help=f"processes (default {workers})")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("recognize", help="recognize the action in one recording, online")
     p.add_argument("models", metavar="MODEL_DIR")
@@ -25,7 +64,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_recognize)
 
-    p = sub.add_parser("evaluate", help="success rate and confusion on a data set split")
+    p = sub.add_parser(
+        "evaluate",
+        help="success rate and confusion on a data set split",
+        description=(
+            "Recognize every recording of a split under the paper's protocol: the "
+            "observation ends where the movement ends (§IV.B), so a decision must come "
+            "before it; with --observe-rest the rest at the goal is observed too and a "
+            "decision after the movement's end is counted as late, not as a success."
+        ),
+    )
     p.add_argument("models", metavar="MODEL_DIR")
     p.add_argument("dataset", metavar="DATASET_DIR")
     p.add_argument("--split", default="test", choices=["train", "test", "all"])
@@ -33,21 +81,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--occlusion", default="none", choices=["none", "begin", "middle", "end"])
     p.add_argument("--occluded-fraction", type=float, default=0.0, metavar="F")
     p.add_argument("--speed", type=float, default=1.0, metavar="M")
-    p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    p.add_argument(
+        "--observe-rest",
+        action="store_true",
+        help="keep the samples after the movement's end (late decisions are not successes)",
+    )
+    p.add_argument("--workers", type=int, default=workers)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
 
 
-def train_with_progress(dataset_dir: str, out: str, seed: int = 0, workers: int = 2):
-    """Train and save a model set, with a progress bar on stderr; returns the ModelSet."""
+def train_with_progress(
+    dataset_dir: str, out: str, seed: int = 0, workers: int = 2, tune: bool = True
+):
+    """Tune (unless ``tune`` is False), train and save a model set, with progress on
+    stderr; returns the ModelSet. Only the training split is read."""
     from tqdm import tqdm
 
     from clp.learning import TrainingConfig, train_model_set
     from clp.model_io import save_model_set
     from clp.recordings import read_dataset
+    from clp.tuning import TuningConfig, apply_tuning
+    from clp.tuning import tune as tune_defaults
 
-    dataset = read_dataset(dataset_dir)
+    dataset = read_dataset(dataset_dir, splits=("train",))
     config = TrainingConfig()
+    result = None
+    if tune:
+        result = tune_defaults(
+            dataset, config, TuningConfig(seed=seed), workers, lambda m: tqdm.write(f"tune: {m}")
+        )
+        tqdm.write(f"tune: {describe_choice(result)}")
     total = len(dataset.actions) if workers > 1 else len(dataset.actions) * config.max_epochs
     bar = tqdm(total=total, desc="training", unit="action" if workers > 1 else "epoch")
 
@@ -59,12 +123,54 @@ def train_with_progress(dataset_dir: str, out: str, seed: int = 0, workers: int 
         model_set = train_model_set(dataset, config, seed=seed, workers=workers, progress=progress)
     finally:
         bar.close()
+    if result is not None:
+        model_set = apply_tuning(model_set, dataset.train(), result)
     save_model_set(model_set, out)
     return model_set
 
 
+def describe_choice(result) -> str:
+    """One line: what the tuning chose and how it scored on the held-out folds."""
+    c = result.chosen
+    frac = "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
+    return (
+        f"chose τ = {c.error_time_constant:g} s, causal window = {c.causal_window_s:g} s "
+        f"(held-out success {c.success_rate:.3f}, undecided {c.undecided}, mean decision "
+        f"fraction {frac}; {result.config.folds} folds over {result.n_groups} start "
+        f"positions, {result.n_recordings} training recordings)"
+    )
+
+
 def cmd_train(args: argparse.Namespace) -> int:
-    model_set = train_with_progress(args.dataset, args.out, args.seed, args.workers)
+    from clp.recognition import RecognitionConfig, error_time_constant
+
+    model_set = train_with_progress(
+        args.dataset, args.out, args.seed, args.workers, tune=not args.no_tune
+    )
+    if args.json:
+        out = {
+            "out": args.out,
+            "dataset": model_set.dataset_name,
+            "actions": {
+                name: {
+                    "demonstrations": m.n_demonstrations,
+                    "epochs": m.epochs,
+                    "validation_nmse": m.validation_nmse,
+                    "receptive_fields": list(m.forcing_model.num_rfs),
+                    "goal_offset": m.goal_offset.tolist(),
+                }
+                for name, m in model_set.models.items()
+            },
+            "length_scale": model_set.length_scale,
+            "onset_speed": model_set.onset_speed,
+            "online_onset_speed": model_set.online_onset_speed,
+            "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
+            "causal_window_s": model_set.smoothing.causal_window_s,
+            "tuning": model_set.tuning,
+        }
+        json.dump(out, sys.stdout)
+        print()
+        return 0
     for name in model_set.actions:
         m = model_set.models[name]
         rfs = "/".join(str(n) for n in m.forcing_model.num_rfs)
@@ -73,7 +179,40 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{m.validation_nmse:.4f}, RFs {rfs}, goal offset "
             f"{np.array2string(m.goal_offset, precision=3)}"
         )
+    tau = error_time_constant(RecognitionConfig(), model_set)
+    source = "tuned on the training split" if model_set.tuning else "library default"
+    print(
+        f"recognition: τ = {tau:g} s, causal window = {model_set.smoothing.causal_window_s:g} s, "
+        f"onset speed {model_set.online_onset_speed:.4g} ({source})"
+    )
     print(f"wrote {args.out}")
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from clp.recordings import read_dataset
+    from clp.tuning import TuningConfig, tune
+
+    dataset = read_dataset(args.dataset, splits=("train",))
+    config = TuningConfig(
+        folds=args.folds, max_decision_fraction=args.max_decision_fraction, seed=args.seed
+    )
+    result = tune(
+        dataset, config=config, workers=args.workers, progress=lambda m: print(m, file=sys.stderr)
+    )
+    if args.json:
+        json.dump(result.to_dict(), sys.stdout)
+        print()
+        return 0
+    print("τ (s)    window (s)  success  undecided  mean decision fraction")
+    for c in result.candidates:
+        frac = "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
+        mark = "  <- chosen" if c == result.chosen else ""
+        print(
+            f"{c.error_time_constant:<8g} {c.causal_window_s:<11g} {c.success_rate:.3f}    "
+            f"{c.undecided:<10d} {frac}{mark}"
+        )
+    print(describe_choice(result))
     return 0
 
 
@@ -126,7 +265,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     recs = {"train": dataset.train, "test": dataset.test}.get(args.split, lambda: None)()
     if recs is None:
         recs = dataset.recordings
-    condition = Condition(args.occlusion, args.occluded_fraction, args.speed)
+    condition = Condition(args.occlusion, args.occluded_fraction, args.speed, args.observe_rest)
     result = evaluate(
         model_set, recs, condition, RecognitionConfig(threshold=args.threshold), args.workers
     )
@@ -137,7 +276,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     frac = result.mean_decision_fraction
     print(
-        f"n = {result.n}, success rate = {result.success_rate:.3f}, "
+        f"n = {result.n}, success rate = {result.success_rate:.3f}, late = {result.late}, "
         f"undecided = {result.undecided}, mean decision fraction = "
         f"{'n/a' if frac is None else f'{frac:.3f}'}"
     )

@@ -23,10 +23,13 @@ def test_evaluate_json_has_the_documented_keys(trained, capsys):
     code = main(["evaluate", str(trained / "models"), str(trained / "data"), "--json"])
     assert code == 0
     out = json.loads(capsys.readouterr().out)
-    assert {"n", "success_rate", "undecided", "mean_decision_fraction", "confusion"} <= set(out)
+    keys = {"n", "success_rate", "late", "undecided", "mean_decision_fraction", "confusion"}
+    assert keys <= set(out)
     matrix = out["confusion"]["matrix"]
     assert len(matrix) == len(out["confusion"]["labels"]) == 8
-    assert all(len(row) == 9 for row in matrix)
+    assert all(len(row) == 10 for row in matrix)  # 8 labels, late, undecided
+    assert out["confusion"]["columns"][-2:] == ["late", "undecided"]
+    assert out["late"] == 0  # the observation ends with the movement
     assert sum(map(sum, matrix)) == out["n"] == 32
     assert 0.0 <= out["success_rate"] <= 1.0
 

@@ -1,0 +1,267 @@
+"""Choosing the recognizer's defaults on the training split alone (cross-validation).
+
+The recognizer has parameters the paper does not give: τ of the error
+normalisation and the length of the causal window (its onset speed follows
+from the window by :func:`clp.learning.online_onset_speed`). They are chosen
+here by a written procedure that reads only training recordings:
+
+1. The training recordings are grouped by start position (single-linkage
+   clusters of their first observed wrist sample, linked below
+   ``start_link`` × the data's length scale ℓ), so that a held-out fold has
+   starts its models never saw, as the test split has (§III.B: the test
+   starts are new points of the same workspace). Data without repeated
+   starts gives one group per recording: plain k-fold.
+2. The groups are dealt into ``folds`` folds in a seeded random order. For
+   each fold a model set is learned from the other folds
+   (:func:`clp.learning.train_model_set`, the same training configuration),
+   and every held-out recording is recognized under the paper's protocol
+   (observation cut at the movement's end, §IV.B) once per causal window.
+3. τ does not change a trace but its scale (errors are ∝ 1/τ), so every τ
+   of the grid is read off the same traces.
+4. The rule: the candidate (τ, window) with the highest pooled success rate
+   at Υ among those whose mean decision fraction is at most
+   ``max_decision_fraction`` (the paper's "recognized before 50 % is
+   completed on average"); ties go to the earlier decisions, then to the
+   smaller τ. If no candidate decides early enough, the earliest one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.cluster.hierarchy import fcluster, linkage
+
+from clp.evaluation import Condition, Trace, outcomes_from_traces, traces
+from clp.learning import (
+    ModelSet,
+    TrainingConfig,
+    demonstrations,
+    length_scale,
+    online_onset_speed,
+    train_model_set,
+)
+from clp.recognition import RecognitionConfig, hypothesis_labels
+from clp.recordings import Dataset, Recording
+
+Array = NDArray[np.float64]
+
+#: Progress callback: a one-line message per step.
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class TuningConfig:
+    """The grid and the rule of :func:`tune`."""
+
+    folds: int = 3
+    """Folds of the cross-validation over start positions."""
+    error_time_constants: tuple[float, ...] = (
+        0.001, 0.0015, 0.002, 0.0025, 0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 0.02,
+    )  # fmt: skip
+    """Grid of τ (s)."""
+    causal_windows_s: tuple[float, ...] = (0.1, 0.15, 0.2)
+    """Grid of causal window lengths (s)."""
+    threshold: float = 4.0
+    """Υ at which candidates are compared (the paper's)."""
+    max_decision_fraction: float = 0.5
+    """Largest acceptable mean decision fraction (the paper: before 50 % on average)."""
+    start_link: float = 0.1
+    """Starts closer than this × ℓ belong to one group (one start position)."""
+    seed: int = 0
+    """Seeds the fold assignment and the fold models' training."""
+
+    def __post_init__(self) -> None:
+        if self.folds < 2:
+            raise ValueError(f"folds must be >= 2, got {self.folds}")
+        if not self.error_time_constants or min(self.error_time_constants) <= 0:
+            raise ValueError("error_time_constants must be a non-empty grid of values > 0")
+        if not self.causal_windows_s or min(self.causal_windows_s) <= 0:
+            raise ValueError("causal_windows_s must be a non-empty grid of values > 0")
+        if not self.threshold >= 1:
+            raise ValueError(f"threshold must be >= 1, got {self.threshold}")
+        if not 0 < self.max_decision_fraction <= 1:
+            raise ValueError(
+                f"max_decision_fraction must be in (0, 1], got {self.max_decision_fraction}"
+            )
+        if not self.start_link > 0:
+            raise ValueError(f"start_link must be > 0, got {self.start_link}")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One point of the grid and its cross-validated outcome."""
+
+    error_time_constant: float
+    causal_window_s: float
+    success_rate: float
+    """Decided in time and right, over every held-out recording."""
+    undecided: int
+    mean_decision_fraction: float | None
+
+
+@dataclass(frozen=True)
+class TuningResult:
+    """What :func:`tune` chose, and the grid it chose from."""
+
+    chosen: Candidate
+    candidates: tuple[Candidate, ...]
+    config: TuningConfig
+    n_recordings: int
+    """Training recordings used (each held out once)."""
+    n_groups: int
+    """Start-position groups found."""
+    recordings: tuple[str, ...] = field(repr=False, default=())
+    """Names of the recordings read (all from the training split)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready record (written into the model set, printed by ``clp tune --json``)."""
+
+        def row(c: Candidate) -> dict[str, Any]:
+            return {
+                "error_time_constant": c.error_time_constant,
+                "causal_window_s": c.causal_window_s,
+                "success_rate": c.success_rate,
+                "undecided": c.undecided,
+                "mean_decision_fraction": c.mean_decision_fraction,
+            }
+
+        cfg = self.config
+        return {
+            "procedure": "clp.tuning.tune",
+            "split": "train",
+            "folds": cfg.folds,
+            "groups": self.n_groups,
+            "n_recordings": self.n_recordings,
+            "threshold": cfg.threshold,
+            "max_decision_fraction": cfg.max_decision_fraction,
+            "seed": cfg.seed,
+            "chosen": row(self.chosen),
+            "candidates": [row(c) for c in self.candidates],
+        }
+
+
+def start_groups(recordings: Sequence[Recording], link: float) -> NDArray[np.int64]:
+    """Group index of each recording by its start (first observed wrist sample).
+
+    Single-linkage clusters: two starts closer than ``link`` share a group.
+    """
+    starts = np.array([rec.wrist[np.flatnonzero(rec.wrist_visible)[0]] for rec in recordings])
+    if len(starts) == 1:
+        return np.zeros(1, dtype=np.int64)
+    labels = fcluster(linkage(starts, method="single"), t=link, criterion="distance")
+    _, index = np.unique(labels, return_inverse=True)
+    return np.asarray(index, dtype=np.int64)
+
+
+def assign_folds(groups: NDArray[np.int64], folds: int, seed: int) -> NDArray[np.int64]:
+    """Fold of each recording: whole groups dealt round-robin in a seeded random order."""
+    n_groups = int(groups.max()) + 1
+    if n_groups < folds:
+        raise ValueError(f"{n_groups} start positions cannot make {folds} folds")
+    order = np.random.default_rng(seed).permutation(n_groups)
+    fold_of_group = np.empty(n_groups, dtype=np.int64)
+    fold_of_group[order] = np.arange(n_groups) % folds
+    return fold_of_group[groups]
+
+
+def scaled(trace: Trace, factor: float) -> Trace:
+    """The trace with its errors multiplied by ``factor`` (a change of τ)."""
+    return replace(trace, errors=trace.errors * factor)
+
+
+def tune(
+    dataset: Dataset,
+    training: TrainingConfig | None = None,
+    config: TuningConfig | None = None,
+    workers: int = 1,
+    progress: Progress | None = None,
+) -> TuningResult:
+    """Choose τ and the causal window by cross-validation on the training split.
+
+    Only ``dataset.train()`` is read; the procedure is in the module docstring.
+
+    Args:
+        dataset: the data set; only its training recordings are used.
+        training: how the fold models are learned (the final model's config).
+        config: the grid and the rule.
+        workers: processes for training and recognition.
+        progress: called with a one-line message after each step.
+    """
+    training = training or TrainingConfig()
+    config = config or TuningConfig()
+    recordings = dataset.train()
+    if not recordings:
+        raise ValueError(f"data set {dataset.name!r} has no training recordings")
+    _, demos = demonstrations(recordings, training.smoothing)
+    groups = start_groups(recordings, config.start_link * length_scale(demos))
+    fold = assign_folds(groups, config.folds, config.seed)
+    labels = hypothesis_labels(dataset.actions, dataset.objects)
+    reference = RecognitionConfig(threshold=config.threshold, error_time_constant=1.0)
+    held: dict[float, list[Trace]] = {w: [] for w in config.causal_windows_s}
+    for k in range(config.folds):
+        inside = [r for r, f in zip(recordings, fold, strict=True) if f != k]
+        outside = [r for r, f in zip(recordings, fold, strict=True) if f == k]
+        sub = replace(dataset, recordings=tuple(inside), splits=("train",) * len(inside))
+        model_set = train_model_set(sub, training, seed=config.seed + k, workers=workers)
+        for w in config.causal_windows_s:
+            ms = with_causal_window(model_set, inside, w)
+            (trs,) = traces(ms, outside, [Condition()], reference, workers)
+            held[w].extend(trs)
+        if progress is not None:
+            progress(f"fold {k + 1}/{config.folds}: {len(inside)} in, {len(outside)} held out")
+    candidates = []
+    for w in config.causal_windows_s:
+        for tau in config.error_time_constants:
+            res = outcomes_from_traces(
+                [scaled(tr, 1.0 / tau) for tr in held[w]], labels, config.threshold
+            )
+            candidates.append(
+                Candidate(tau, w, res.success_rate, res.undecided, res.mean_decision_fraction)
+            )
+    return TuningResult(
+        chosen=choose(candidates, config.max_decision_fraction),
+        candidates=tuple(candidates),
+        config=config,
+        n_recordings=len(recordings),
+        n_groups=int(groups.max()) + 1,
+        recordings=tuple(r.name for r in recordings),
+    )
+
+
+def choose(candidates: Sequence[Candidate], max_decision_fraction: float) -> Candidate:
+    """The rule of step 4 of the module docstring."""
+
+    def fraction(c: Candidate) -> float:
+        return np.inf if c.mean_decision_fraction is None else c.mean_decision_fraction
+
+    early = [c for c in candidates if fraction(c) <= max_decision_fraction]
+    if not early:
+        return min(candidates, key=lambda c: (fraction(c), c.error_time_constant))
+    return min(early, key=lambda c: (-c.success_rate, fraction(c), c.error_time_constant))
+
+
+def with_causal_window(
+    model_set: ModelSet, recordings: Sequence[Recording], window_s: float
+) -> ModelSet:
+    """The model set with another causal window, and the onset speed that goes with it
+    measured on ``recordings`` (its training recordings)."""
+    smoothing = replace(model_set.smoothing, causal_window_s=window_s)
+    return replace(
+        model_set,
+        smoothing=smoothing,
+        online_onset_speed=online_onset_speed(recordings, model_set.onset_speed, smoothing),
+    )
+
+
+def apply_tuning(
+    model_set: ModelSet, recordings: Sequence[Recording], result: TuningResult
+) -> ModelSet:
+    """The model set with the chosen defaults (its training ``recordings`` give the onset)."""
+    tuned = with_causal_window(model_set, recordings, result.chosen.causal_window_s)
+    return replace(
+        tuned, error_time_constant=result.chosen.error_time_constant, tuning=result.to_dict()
+    )
