@@ -37,6 +37,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run the baselines on every N-th test recording (default 2; --quick: 1)",
     )
     p.add_argument("--no-baselines", action="store_true", help="CLP only")
+    p.add_argument(
+        "--observe-rest",
+        action="store_true",
+        help="observe the rest after each movement too (a decision after its end is late); "
+        "by default every observation ends where its movement ends, as in the paper",
+    )
     p.set_defaults(func=cmd_report)
 
 
@@ -57,6 +63,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         config = replace(config, baseline_stride=args.baseline_stride)
     if args.no_baselines:
         config = replace(config, baselines=False)
+    if args.observe_rest:
+        config = replace(config, observe_rest=True)
     bar = tqdm(desc="report", unit="trace", file=sys.stderr, mininterval=1.0)
 
     def progress(n: int, total: int) -> None:
@@ -69,6 +77,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         + (["--quick"] if args.quick else [])
         + ([f"--baseline-stride {args.baseline_stride}"] if args.baseline_stride else [])
         + (["--no-baselines"] if args.no_baselines else [])
+        + (["--observe-rest"] if args.observe_rest else [])
     )
     try:
         rep = write_report(
@@ -78,7 +87,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         bar.close()
     clp = rep["clp"]
     print(
-        f"CLP: success {clp['success_rate']:.3f}, undecided {clp['undecided']}, mean decision "
+        f"CLP: success {clp['success_rate']:.3f}, late {clp['late']}, undecided "
+        f"{clp['undecided']}, mean decision "
         f"fraction {clp['mean_decision_fraction']:.3f} (n = {rep['n_test']}); "
         f"wrote {args.out}/REPORT.md in {time.perf_counter() - t0:.0f} s"
     )
