@@ -14,7 +14,10 @@ C_i(j): the nearest demonstration's alignment cost, normalised exactly as the
 CLP errors (∫‖·‖ dt / (ℓ τ), w_i the sample's time weight), so the same
 softmax and Υ rule apply. The observation starts at the CLP recognizer's
 causal onset (same speed threshold and backdating), aligned with any
-demonstration sample (open begin, the default) or with the first one.
+demonstration sample (open begin, the default) or with the first one. As in
+the CLP recognizer, the backdated samples are only counted once the onset is
+detected: their costs are stamped at the detection sample, so no error and
+no decision comes before it.
 
 The time stamps only enter through the weights and the causal estimate, so
 this recognizer is nearly invariant to the speed of the observed movement.
@@ -29,10 +32,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from clp.baselines._causal import causal_samples, forward_fill
+from clp.baselines._causal import causal_samples, errors_from, onset_detection, onset_threshold
 from clp.evaluation import Condition, Trace, apply_condition, movement_bounds
 from clp.learning import ModelSet, demonstration
-from clp.recognition import RecognitionConfig
+from clp.recognition import RecognitionConfig, error_time_constant
 from clp.recordings import Recording
 
 Array = NDArray[np.float64]
@@ -73,7 +76,9 @@ class DTWModelSet:
     lengths: Mapping[str, NDArray[np.int64]]
     """Action → number of valid samples of each template, shape (n_templates,)."""
     clp: ModelSet = field(repr=False)
+    """The CLP model set whose preprocessing, objects and normalisation are shared."""
     config: DTWConfig = field(default_factory=DTWConfig)
+    """What the templates were collected with."""
 
 
 def train_dtw(
@@ -143,30 +148,39 @@ def open_end_costs(obs, weights, templates, lengths, open_begin):  # pragma: no 
     return best
 
 
+@dataclass(frozen=True)
+class ObservedPrefix:
+    """The samples the CLP recognizer compares, from its backdated start on (m of them)."""
+
+    rows: NDArray[np.int64]
+    """Index of each compared sample in the observation, shape (m,)."""
+    x: Array
+    """Causal positions x̂, shape (m, d)."""
+    weights: Array
+    """Time weight of each sample, shape (m,)."""
+    detected: int
+    """Index (into the m samples) of the onset-detection sample j; the samples
+    before it are the backdated ones, already seen at j."""
+
+
 def observed_prefix(
     model_set: ModelSet, t: Array, x: Array, config: RecognitionConfig
-) -> tuple[NDArray[np.int64], Array, Array]:
+) -> ObservedPrefix | None:
     """The samples the CLP recognizer compares, from its causal onset on.
 
-    The onset is the first causal estimate whose onset-fit speed exceeds the
-    recognizer's threshold (``config.onset_speed``, else the model set's
-    online onset speed); the observation then starts ``config.onset_backdate``
-    of the causal window earlier, as in :class:`clp.recognition.OnlineRecognizer`.
-
-    Returns:
-        (rows, positions, weights) with shapes (m,), (m, d), (m,): the row
-        index in the observation, causal position x̂ and time weight of each
-        compared sample.
+    The onset is detected at the first causal estimate whose onset-fit speed
+    exceeds the recognizer's threshold (``config.onset_speed``, else the model
+    set's online onset speed); the observation then starts
+    ``config.onset_backdate`` of the causal window earlier, as in
+    :class:`clp.recognition.OnlineRecognizer`. None if no onset is detected.
     """
-    threshold = config.onset_speed or model_set.online_onset_speed or model_set.onset_speed
     obs = causal_samples(t, x, model_set.smoothing)
-    above = np.flatnonzero(obs.onset_speed > threshold)
-    if len(above) == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros((0, np.shape(x)[1])), np.zeros(0)
-    k = above[0]
+    k = onset_detection(obs, onset_threshold(model_set, config))
+    if k is None:
+        return None
     back = config.onset_backdate * model_set.smoothing.causal_window_s
     first = int(np.flatnonzero(obs.t >= obs.t[k] - back - 1e-9)[0])
-    return obs.rows[first:], obs.x[first:], obs.weights[first:]
+    return ObservedPrefix(obs.rows[first:], obs.x[first:], obs.weights[first:], k - first)
 
 
 def dtw_trace(
@@ -178,6 +192,9 @@ def dtw_trace(
 ) -> Trace:
     """Recognize a recording by DTW nearest neighbour: same errors and decision rule.
 
+    The costs of the backdated samples are stamped at the onset-detection
+    sample, as the CLP recognizer's errors are: nothing is decided before it.
+
     Args:
         bounds: the recording's (onset, end) by :func:`movement_bounds`, if known.
     """
@@ -187,16 +204,16 @@ def dtw_trace(
     bounds = bounds or movement_bounds(rec.t, rec.wrist, ms)
     t, x, (onset, end) = apply_condition(rec.t, rec.wrist, bounds, condition)
     hyps = [(a, o) for a in ms.actions for o in ms.objects]
-    rows, pos, wts = observed_prefix(ms, t, x, config)
+    prefix = observed_prefix(ms, t, x, config)
     errors = np.zeros((len(t), len(hyps)))
-    if len(rows):
-        weights = wts / (ms.length_scale * config.error_time_constant)
+    if prefix is not None:
+        weights = prefix.weights / (ms.length_scale * error_time_constant(config, ms))
         weights[0] = 0.0
-        costs = np.empty((len(rows), len(hyps)))
+        costs = np.empty((len(prefix.rows), len(hyps)))
         for h, (a, o) in enumerate(hyps):
             goal = objects[o] + ms.goal_offset(a)
             costs[:, h] = open_end_costs(
-                pos - goal, weights, dtw.templates[a], dtw.lengths[a], dtw.config.open_begin
+                prefix.x - goal, weights, dtw.templates[a], dtw.lengths[a], dtw.config.open_begin
             )
-        errors = forward_fill(len(t), rows, costs)
+        errors = errors_from(len(t), prefix.rows, costs, int(prefix.rows[prefix.detected]))
     return Trace(rec.name, f"{rec.action}({rec.object})", t.copy(), errors, onset, end)

@@ -9,10 +9,10 @@ from hypothesis import strategies as st
 
 from clp.baselines.dmp import DMPConfig, dmp_rollout, dmp_trace, fit_phase_dmp, train_dmp
 from clp.baselines.dtw import DTWConfig, dtw_trace, open_end_costs, train_dtw
-from clp.evaluation import Condition, outcomes_from_traces
+from clp.evaluation import Condition, apply_condition, movement_bounds, outcomes_from_traces, trace
 from clp.learning import TrainingConfig, demonstration, train_model_set
 from clp.primitive import PrimitiveConfig
-from clp.recognition import hypothesis_labels
+from clp.recognition import OnlineRecognizer, hypothesis_labels
 from clp.recordings import Dataset, Recording
 from clp.synthetic import minimum_jerk
 from tests.helpers import assert_close
@@ -46,7 +46,7 @@ def separable_dataset(seed: int = 0) -> Dataset:
                     objects = {name: np.tile(p, (len(t), 1)) for name, p in OBJECTS.items()}
                     recs.append(Recording(t, x, objects, a, o, f"{split}/{a}_{o}_{k}"))
                     splits.append(split)
-    return Dataset("separable", 100.0, ("A", "B"), tuple(OFFSETS), 2, recs, splits)
+    return Dataset("separable", 100.0, ("A", "B"), tuple(OFFSETS), 2, tuple(recs), tuple(splits))
 
 
 @pytest.fixture(scope="module")
@@ -90,6 +90,49 @@ def test_dmp_learned_from_one_demonstration_reproduces_it(separable):
     x = dmp_rollout([model], np.zeros((1, 2)), demo.x[0], demo.v[0], 0.0, len(demo.t) - 1, prim)
     # Semi-implicit Euler at the data's step: within 1 mm of a ~45-cm reach.
     assert np.abs(x[:, 0] - demo.x).max() < 1e-3
+
+
+def _detection_row(ms, rec, condition) -> int:
+    """The sample at which the CLP recognizer, fed one sample at a time, starts."""
+    t, x, _ = apply_condition(rec.t, rec.wrist, movement_bounds(rec.t, rec.wrist, ms), condition)
+    online = OnlineRecognizer(ms, {o: rec.object_position(o) for o in ms.objects})
+    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
+        if online.feed(ti, xi).started:
+            return i
+    raise AssertionError(f"{rec.name}: the CLP recognizer never started")
+
+
+def _first_error_row(errors) -> int:
+    return int(np.flatnonzero(np.any(errors != 0, axis=1))[0])
+
+
+@pytest.mark.parametrize("condition", [Condition(), Condition("begin", 0.3), Condition(speed=2.0)])
+def test_baselines_stamp_no_error_before_the_causal_onset_detection(separable, condition):
+    """The DTW onset test, for both baselines.
+
+    Every row before the sample j at which the CLP recognizer detects the
+    onset has zero errors; the backdated samples' errors appear at j itself,
+    in the same row as the CLP's (the next one when nothing was seen to
+    backdate, after an occlusion at the beginning); so no decision, whatever
+    Υ, comes before t_j. (Before the fix DTW stamped them at the backdated
+    rows, up to half a causal window before t_j, and the DMP from the true
+    onset on.)
+    """
+    ds, ms = separable
+    dmps, dtw = train_dmp(ms, ds.train()), train_dtw(ms, ds.train())
+    for rec in ds.test()[::3]:
+        j = _detection_row(ms, rec, condition)
+        first = _first_error_row(trace(ms, rec, condition).errors)
+        assert first == (j + 1 if condition.occlusion == "begin" else j)
+        for tr in (dtw_trace(dtw, rec, condition), dmp_trace(dmps, rec, condition)):
+            assert tr.onset < tr.t[j]  # the DMP is given a true onset before j
+            assert np.all(tr.errors[:j] == 0)
+            assert _first_error_row(tr.errors) == first
+            for threshold in (1.0 + 1e-9, 1.5, 4.0):
+                _, t_decision = tr.decision(threshold)
+                assert t_decision is None or t_decision >= tr.t[j]
+            # The smallest margin decides at the first row with any.
+            assert tr.decision(1.0 + 1e-9)[1] == tr.t[first]
 
 
 def _reference_costs(obs, weights, templates, lengths, open_begin):
