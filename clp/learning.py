@@ -271,9 +271,13 @@ class ModelSet:
     the training recordings (×1.25) so marker noise cannot start it (§V,
     suggestion 1). 0 means ``onset_speed``."""
     error_time_constant: float = 0.0
-    """τ (s) of the recognizer's error normalisation chosen for this model set
+    """τ (s) of the paper's recognizer (time weighting) chosen for this model set
     on its training split (:func:`clp.tuning.tune`); 0 means the library's
     default (``clp.recognition.DEFAULT_ERROR_TIME_CONSTANT``)."""
+    error_path_constant: float = 0.0
+    """κ of the default recognizer (path weighting), chosen as τ; 0: the default."""
+    velocity_weight: float | None = None
+    """c of the default recognizer, chosen as τ; None: the default."""
     tuning: Mapping[str, Any] | None = None
     """How the recognition defaults were chosen (:meth:`clp.tuning.TuningResult.to_dict`),
     or None when they were not tuned."""

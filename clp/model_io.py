@@ -95,6 +95,8 @@ def save_model_set(model_set: ModelSet, folder: str | os.PathLike) -> Path:
             "onset_speed": model_set.onset_speed,
             "online_onset_speed": model_set.online_onset_speed,
             "error_time_constant": model_set.error_time_constant,
+            "error_path_constant": model_set.error_path_constant,
+            "velocity_weight": model_set.velocity_weight,
             "tuning": model_set.tuning,
             "primitive": dataclasses.asdict(model_set.primitive),
             "smoothing": dataclasses.asdict(model_set.smoothing),
@@ -149,11 +151,17 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         dims = int(manifest["dims"])
         onset_speed = float(manifest["onset_speed"])
         entries = manifest["models"]
-        error_time_constant = float(manifest.get("error_time_constant", 0.0))
+        constants = {
+            name: float(manifest.get(name, 0.0))
+            for name in ("error_time_constant", "error_path_constant")
+        }
+        weight = manifest.get("velocity_weight")
+        velocity_weight = None if weight is None else float(weight)
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: missing or bad field ({exc})") from None
-    if not (np.isfinite(error_time_constant) and error_time_constant >= 0):
-        raise ValueError(f"{path}: error_time_constant must be >= 0, got {error_time_constant}")
+    for name, value in [*constants.items(), ("velocity_weight", velocity_weight or 0.0)]:
+        if not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{path}: {name} must be >= 0, got {value}")
     tuning = manifest.get("tuning")
     if tuning is not None and not isinstance(tuning, dict):
         raise ValueError(f"{path}: tuning must be an object or null")
@@ -199,6 +207,8 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         training=training,
         dataset_name=str(manifest.get("dataset", "")),
         online_onset_speed=float(manifest.get("online_onset_speed", 0.0)),
-        error_time_constant=error_time_constant,
+        error_time_constant=constants["error_time_constant"],
+        error_path_constant=constants["error_path_constant"],
+        velocity_weight=velocity_weight,
         tuning=tuning,
     )

@@ -40,9 +40,12 @@ class SmoothingConfig:
     order: int = 3
     """Polynomial order of the offline filter (keeps the bell-shaped speed peak)."""
     causal_window_s: float = 0.15
-    """Length (s) of the causal window. With ~1 mm (correlated) marker noise a
-    line over 0.15 s keeps the speed at rest below 0.05 m/s (max 0.048 on the
-    paper-protocol test set), while 0.10 s does not (0.064)."""
+    """Length (s) of the causal window: the default of a model set whose
+    recognition defaults were not tuned. (It was first picked on the
+    paper-protocol *test* set, where a line over 0.15 s kept the speed at rest
+    below 0.05 m/s; ``clp train`` now chooses it by cross-validation on the
+    training split — 0.1 s on paper-protocol — and raises the onset speed above
+    the rest speed it measures with that window, see docs/results.md.)"""
     causal_order: int = 2
     """Polynomial order of the causal fit that gives the state (x, ẋ): a
     quadratic has no lag on an accelerating hand, which matters for the

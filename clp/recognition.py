@@ -3,20 +3,25 @@
 When the observed hand starts moving, every action–object hypothesis is
 simulated forward from the first observed state with the learned CLPs. As the
 observation unfolds, each hypothesis accumulates the distance between its
-simulated position and the observed one at the closest time stamp (eq. 11);
-the recognition signals are a softmax of the negative errors (eq. 12), and a
-decision is taken once rs_top1 / rs_top2 > Υ.
+simulation and the observation (eq. 11); the recognition signals are a
+softmax of the negative errors (eq. 12), and a decision is taken once
+rs_top1 / rs_top2 > Υ.
 
-Normalisation of eq. 11. As written the sum runs over samples and adds
-lengths, so the decision would depend on the sampling rate and the length
-unit. Here the sum is an integral over time, divided by the model set's
-length scale ℓ (median onset-to-goal distance of its training data) and by a
-time constant τ:
+Two recognizers share this machinery (:class:`RecognitionConfig`):
 
-    err_i(t_c) = 1/(ℓ τ) ∫_{t0}^{t_c} ‖x̂_i(t) − x(t)‖ dt
+* the paper's (:meth:`RecognitionConfig.paper`): positions compared at equal
+  time stamps, the error an integral over time,
+  err_i(t_c) = 1/(ℓ τ) ∫ ‖x̂_i(t) − x(t)‖ dt — eq. 11 made independent of the
+  sampling rate and the length unit (ℓ is the model set's length scale, the
+  median onset-to-goal distance of its training data; with positions in
+  metres at 100 Hz the paper's sum is this with ℓ τ = 0.01 m·s);
+* the default, speed-invariant one: each simulation is compared with the
+  observation under a bank of tempos (the same CLP replayed 0.25–4× as fast),
+  the error integrated along the observed path rather than over time, with a
+  relative velocity term (:mod:`clp.cumulative_error`). Replaying an
+  observation faster or slower leaves its errors unchanged; generation is
+  untouched.
 
-so the same data in mm or m, at 100 or 200 Hz, give the same decisions. With
-positions in metres at 100 Hz the paper's sum equals this with ℓ τ = 0.01 m·s.
 Each observed sample weighs the nominal sample interval (the median of the
 recent intervals), so an occlusion gap adds nothing (§V).
 
@@ -30,12 +35,14 @@ import functools
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
 from clp._rollout_kernel import Forcing, clp_steps, forcing_tables
+from clp.cumulative_error import accumulate, tempo_bank
 from clp.learning import ModelSet
 from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, causal_fits
@@ -44,19 +51,42 @@ from clp.primitive import PrimitiveState
 Array = NDArray[np.float64]
 
 
+WEIGHTINGS = ("path", "time")
+"""How samples weigh in the cumulative error (:mod:`clp.cumulative_error`)."""
+
+
 @dataclass(frozen=True)
 class RecognitionConfig:
-    """Parameters of online recognition."""
+    """Parameters of online recognition.
+
+    The defaults are the speed-invariant recognizer (a bank of tempos, errors
+    along the path, positions and velocities); :meth:`paper` is the paper's
+    (equal time stamps, errors over time, positions only). Fields left None
+    take the model set's values, which ``clp train`` chooses on the training
+    split (:mod:`clp.tuning`), or the library defaults below for a model set
+    without them.
+    """
 
     threshold: float = 4.0
     """Υ: decide when rs_top1 / rs_top2 exceeds it (the paper's Υ = 4)."""
+    weighting: str = "path"
+    """``path``: each sample weighs the path the hand moved (speed-invariant);
+    ``time``: the sample interval (eq. 11 as an integral over time)."""
+    tempo_range: tuple[float, float] = (0.25, 4.0)
+    """Slowest and fastest replay α of the simulations compared with the
+    observation (an actor 4× slower to 4× faster than the demonstrations)."""
+    tempo_count: int = 21
+    """Tempos in the bank, log-spaced over ``tempo_range`` (1 with (1, 1): the paper's)."""
+    velocity_weight: float | None = None
+    """c: weight of the relative velocity error against the position error in ℓ."""
+    error_path_constant: float | None = None
+    """κ: the error scale of ``path`` weighting (unit-free; smaller decides earlier)."""
     error_time_constant: float | None = None
-    """τ (s) of the error normalisation; None takes the model set's, which
-    ``clp train`` chooses on the training split (:mod:`clp.tuning`), or
-    :data:`DEFAULT_ERROR_TIME_CONSTANT` for a model set without one. Smaller
-    τ decides earlier and less surely."""
-    horizon_s: float = 6.0
-    """Length (s) of the mental simulation; later samples compare with its end."""
+    """τ (s): the error scale of ``time`` weighting (smaller decides earlier)."""
+    horizon_s: float = 3.0
+    """Length (s) of the mental simulation; later samples compare with its end (a
+    reach of the demonstrations has settled by then: longer changed no decision
+    on the paper-protocol training folds)."""
     onset_speed: float | None = None
     """Speed that starts the observation; None takes the model set's."""
     onset_backdate: float = 0.5
@@ -68,8 +98,21 @@ class RecognitionConfig:
     def __post_init__(self) -> None:
         if not self.threshold >= 1:
             raise ValueError(f"threshold must be >= 1, got {self.threshold}")
-        if self.error_time_constant is not None and not self.error_time_constant > 0:
-            raise ValueError(f"error_time_constant must be > 0, got {self.error_time_constant}")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+        low, high = self.tempo_range
+        if not 0 < low <= high:
+            raise ValueError(f"tempo_range must be 0 < low <= high, got {self.tempo_range}")
+        if self.tempo_count < 1 or (self.tempo_count > 1 and low == high):
+            raise ValueError(
+                f"tempo_count must be >= 1 (1 when low == high), got {self.tempo_count}"
+            )
+        for name in ("error_time_constant", "error_path_constant"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise ValueError(f"{name} must be > 0, got {value}")
+        if self.velocity_weight is not None and not self.velocity_weight >= 0:
+            raise ValueError(f"velocity_weight must be >= 0, got {self.velocity_weight}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
         if not 0 <= self.onset_backdate <= 1:
@@ -77,12 +120,36 @@ class RecognitionConfig:
         if self.onset_speed is not None and not self.onset_speed > 0:
             raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
 
+    @classmethod
+    def paper(cls, **changes: Any) -> RecognitionConfig:
+        """The paper's recognizer (§IV, §VI): positions compared at equal time stamps,
+        errors integrated over time; ``changes`` override any field."""
+        fields: dict[str, Any] = {
+            "weighting": "time",
+            "tempo_range": (1.0, 1.0),
+            "tempo_count": 1,
+            "velocity_weight": 0.0,
+        }
+        return cls(**(fields | changes))
 
-DEFAULT_ERROR_TIME_CONSTANT = 0.004
-"""τ (s) for a model set that carries no tuned value. The value ``clp tune``
-chooses on paper-protocol's training split (docs/results.md, with its history);
-with ℓ ≈ 0.54 m, ℓ τ ≈ 0.002 m·s, five times sharper than the paper's effective
-0.01 m·s."""
+    @property
+    def tempos(self) -> Array:
+        """The bank of tempos α, shape (tempo_count,)."""
+        return tempo_bank(*self.tempo_range, self.tempo_count)
+
+
+DEFAULT_ERROR_TIME_CONSTANT = 0.002
+"""τ (s) for a model set that carries no tuned value (``time`` weighting). The
+value ``clp tune`` chose on paper-protocol's training split for the paper's
+recognizer (docs/results.md, with its history)."""
+
+DEFAULT_ERROR_PATH_CONSTANT = 0.004
+"""κ for a model set that carries no tuned value (``path`` weighting); see
+:data:`DEFAULT_ERROR_TIME_CONSTANT`."""
+
+DEFAULT_VELOCITY_WEIGHT = 0.3
+"""c for a model set that carries no tuned value (``path`` weighting); see
+:data:`DEFAULT_ERROR_TIME_CONSTANT`."""
 
 
 def error_time_constant(config: RecognitionConfig, model_set: ModelSet) -> float:
@@ -90,6 +157,24 @@ def error_time_constant(config: RecognitionConfig, model_set: ModelSet) -> float
     return (
         config.error_time_constant or model_set.error_time_constant or DEFAULT_ERROR_TIME_CONSTANT
     )
+
+
+def error_scale(config: RecognitionConfig, model_set: ModelSet) -> tuple[float, float]:
+    """(σ, c) in force for the config's weighting: the config's values, else the model
+    set's tuned ones, else the library defaults (``time`` weighting: c defaults to 0)."""
+    if config.weighting == "time":
+        cv = 0.0 if config.velocity_weight is None else config.velocity_weight
+        return error_time_constant(config, model_set), cv
+    sigma = (
+        config.error_path_constant or model_set.error_path_constant or DEFAULT_ERROR_PATH_CONSTANT
+    )
+    if config.velocity_weight is not None:
+        cv = config.velocity_weight
+    elif model_set.velocity_weight is not None:
+        cv = model_set.velocity_weight
+    else:
+        cv = DEFAULT_VELOCITY_WEIGHT
+    return sigma, cv
 
 
 @dataclass(frozen=True)
@@ -169,60 +254,6 @@ def _median(values: Sequence[float]) -> float:
 
 
 @njit(cache=True)
-def _running_errors(
-    roll, ks, x_obs, weights, scale, rows, keep, errors, log_threshold
-):  # pragma: no cover - compiled
-    """Eq. 11's running sums over the accumulated samples, written into ``errors``.
-
-    Sample a (observed at x_obs[a], simulated step ks[a], weight weights[a])
-    adds weight · ‖x̂ − x‖ / scale to every hypothesis. The sums after sample
-    a go to row rows[a] of errors (n, n_hypotheses) if keep[a]; rows that get
-    nothing carry the previous row (zeros before the first).
-
-    Returns:
-        (running sums per sample (n_acc, n_hypotheses), the first sample at
-        which the two smallest differ by more than log Υ, or -1).
-    """
-    n_acc = len(ks)
-    n_hyp, d = roll.shape[1], roll.shape[2]
-    running = np.empty((n_acc, n_hyp))
-    total = np.zeros(n_hyp)
-    hit = -1
-    for a in range(n_acc):
-        best, second = np.inf, np.inf
-        for i in range(n_hyp):
-            sq = 0.0
-            for j in range(d):
-                e = roll[ks[a], i, j] - x_obs[a, j]
-                sq += e * e
-            total[i] += weights[a] * np.sqrt(sq) / scale
-            running[a, i] = total[i]
-            if total[i] < best:
-                best, second = total[i], best
-            elif total[i] < second:
-                second = total[i]
-        # (With NaN sums, as np.sort puts NaN last: no decision on fewer than two numbers.)
-        if hit < 0 and second < np.inf and second - best > log_threshold:
-            hit = a
-        if keep[a]:
-            errors[rows[a]] = running[a]
-    if n_hyp < 2 and n_acc:  # as decide(): a single hypothesis is decided at once
-        hit = 0
-    # Carry the running errors over samples that add nothing.
-    filled = np.zeros(len(errors), dtype=np.bool_)
-    for a in range(n_acc):
-        if keep[a]:
-            filled[rows[a]] = True
-    last = -1
-    for row in range(len(errors)):
-        if filled[row]:
-            last = row
-        elif last >= 0:
-            errors[row] = errors[last]
-    return running, hit
-
-
-@njit(cache=True)
 def _sample_weights(ts):  # pragma: no cover - compiled
     """The weight of each sample in eq. 11's integral, as :meth:`OnlineRecognizer.feed` sets it.
 
@@ -282,7 +313,9 @@ class OnlineRecognizer:
         self._onset_speed = (
             self.config.onset_speed or model_set.online_onset_speed or model_set.onset_speed
         )
-        self._scale = model_set.length_scale * error_time_constant(self.config, model_set)
+        self._sigma, self._velocity_weight = error_scale(self.config, model_set)
+        self._path = self.config.weighting == "path"
+        self._tempos = self.config.tempos
         self._n_horizon = int(np.ceil(self.config.horizon_s / model_set.primitive.dt))
         self.reset()
 
@@ -297,6 +330,8 @@ class OnlineRecognizer:
         self._state: PrimitiveState | None = None
         self._rollout = np.empty((0, len(self.hypotheses), self._dims))
         self._n_rollout = 0
+        self._running = np.zeros((len(self.hypotheses), len(self._tempos)))
+        self._t_shown = 0.0
         self.errors = np.zeros(len(self.hypotheses))
         self.decision: Decision | None = None
 
@@ -316,14 +351,35 @@ class OnlineRecognizer:
         return self._t_onset
 
     @property
+    def tempos(self) -> Array:
+        """Each hypothesis' best tempo α so far (the bank's middle before the onset), shape
+        (n_hypotheses,)."""
+        if not self._running.any():
+            return np.full(len(self.hypotheses), self._tempos[np.argmin(abs(np.log(self._tempos)))])
+        return self._tempos[np.argmin(self._running, axis=1)]
+
+    @property
     def rollouts(self) -> Array:
-        """Simulated positions so far, shape (n_steps, n_hypotheses, d)."""
-        return self._rollout[: self._n_rollout].copy()
+        """The simulations in the observer's clock, each at its hypothesis' best tempo:
+        x̂_i(α_i k dt) for k = 0 … up to the latest time simulated (the last sample, or
+        :meth:`simulate_until`), shape (n_steps, n_hypotheses, d)."""
+        if self._t_onset is None:
+            return np.empty((0, len(self.hypotheses), self._dims))
+        dt = self.model_set.primitive.dt
+        k = np.arange(int(np.floor(self._t_shown / dt + 1e-9)) + 1)
+        last = self._n_rollout - 1
+        kf = np.minimum(k[:, None] * self.tempos[None, :], last)
+        k0 = np.floor(kf).astype(int)
+        k1 = np.minimum(k0 + 1, last)
+        frac = (kf - k0)[..., None]
+        cols = np.arange(len(self.hypotheses))[None, :]
+        p0, p1 = self._rollout[k0, cols], self._rollout[k1, cols]
+        return p0 + frac * (p1 - p0)
 
     def simulate_until(self, t: float) -> Array:
         """Extend the mental simulation to cover time t and return it (see ``rollouts``)."""
         if self._t_onset is not None:
-            self._advance(self._index(t))
+            self._cover(t)
         return self.rollouts
 
     def feed(self, t: float, x: Array | None) -> RecognitionStep:
@@ -383,23 +439,29 @@ class OnlineRecognizer:
             self._start(float(ts[first]), xh[first], vh[first])
             acc = np.flatnonzero(valid)
             acc = acc[acc > first]
-            dt = self.model_set.primitive.dt
-            ks = np.minimum(np.rint((ts[acc] - ts[first]) / dt).astype(int), self._n_horizon)
-            last_k = min(int(np.rint((t[-1] - ts[first]) / dt)), self._n_horizon)
-            self._advance(max(int(ks.max()) if ks.size else 0, max(last_k, 0)))
+            self._cover(float(t[-1]))
+            running = self._add(ts[acc], xh[acc], vh[acc], weights[acc])
             # Replayed samples are only added at the onset sample j (as when fed one by one).
             rows = np.maximum(idx[acc], idx[j])
-            running, r = _running_errors(
-                self._rollout, ks, xh[acc], weights[acc], self._scale,
-                rows, acc >= j, errors, np.log(self.config.threshold),
-            )  # fmt: skip
-            if r >= 0:
-                best = decide(running[r], self.config.threshold)
+            last_of_row = np.ones(len(rows), dtype=bool)
+            last_of_row[:-1] = rows[1:] != rows[:-1]
+            errors[rows[last_of_row]] = running[last_of_row]
+            filled = np.zeros(n, dtype=bool)
+            filled[rows] = True
+            carry = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
+            errors[carry >= 0] = errors[carry[carry >= 0]]
+            hit = _first_decision(running, rows, idx[j], np.log(self.config.threshold))
+            if hit >= 0:
+                best = decide(running[hit], self.config.threshold)
                 assert best is not None
                 h = self.hypotheses[best]
-                decided_at = int(rows[r])
+                decided_at = int(rows[hit])
                 self.decision = Decision(
-                    best, h.action, h.object, float(t[decided_at]), recognition_signals(running[r])
+                    best,
+                    h.action,
+                    h.object,
+                    float(t[decided_at]),
+                    recognition_signals(running[hit]),
                 )
         end = decided_at + 1 if (stop_at_decision and self.decision is not None) else n
         self._t_prev = float(ts[-1]) if len(ts) else None
@@ -414,6 +476,7 @@ class OnlineRecognizer:
             onset_time=self.onset_time,
             rollouts=self.simulate_until(float(t[end - 1])) if end else self.rollouts,
             rollout_dt=self.model_set.primitive.dt,
+            tempos=self.tempos,
         )
 
     def _observe(self, t: float, x: Array) -> None:
@@ -438,23 +501,37 @@ class OnlineRecognizer:
             self._recent.clear()
             t0, x0, v0, _ = replay[0]
             self._start(t0, x0, v0)
-            for ti, xi, _, wi in replay[1:]:
-                self._accumulate(ti, xi, wi, now=t)
+            samples = replay[1:]
+        else:
+            samples = [(t, x_hat, v_hat, weight)]
+        if not samples:
             return
-        self._accumulate(t, x_hat, weight, now=t)
-
-    def _accumulate(self, t: float, x_hat: Array, weight: float, now: float) -> None:
-        k = self._index(t)
-        self._advance(k)
-        dist = np.linalg.norm(self._rollout[k] - x_hat, axis=1)
-        self.errors = self.errors + weight * dist / self._scale
+        self._cover(t)
+        running = self._add(
+            np.array([s[0] for s in samples]),
+            np.array([s[1] for s in samples]),
+            np.array([s[2] for s in samples]),
+            np.array([s[3] for s in samples]),
+        )
+        self.errors = running[-1]
         if self.decision is None:
             best = decide(self.errors, self.config.threshold)
             if best is not None:
                 h = self.hypotheses[best]
                 self.decision = Decision(
-                    best, h.action, h.object, now, recognition_signals(self.errors)
+                    best, h.action, h.object, t, recognition_signals(self.errors)
                 )
+
+    def _add(self, ts: Array, xs: Array, vs: Array, weights: Array) -> Array:
+        """Accumulate samples (eq. 11 over the tempo bank); the normalised errors after each."""
+        assert self._t_onset is not None
+        dt = self.model_set.primitive.dt
+        running = accumulate(
+            self._rollout[: self._n_rollout], (ts - self._t_onset) / dt, self._tempos, xs, vs,
+            weights, dt, self.model_set.length_scale, self._onset_speed, self._velocity_weight,
+            self._path, self._running,
+        )  # fmt: skip
+        return running / self._sigma
 
     def _start(self, t: float, x0: Array, v0: Array) -> None:
         n = len(self.hypotheses)
@@ -465,11 +542,15 @@ class OnlineRecognizer:
         self._rollout = np.empty((self._n_horizon + 1, n, self._dims))
         self._rollout[0] = self._state.x
         self._n_rollout = 1
+        self._t_shown = 0.0
 
-    def _index(self, t: float) -> int:
+    def _cover(self, t: float) -> None:
+        """Simulate far enough that every tempo reaches time t (up to the horizon)."""
         assert self._t_onset is not None
-        k = int(round((t - self._t_onset) / self.model_set.primitive.dt))
-        return min(k, self._n_horizon)
+        elapsed = max(t - self._t_onset, 0.0)
+        self._t_shown = max(self._t_shown, elapsed)
+        k = int(np.ceil(elapsed * self._tempos[-1] / self.model_set.primitive.dt - 1e-9)) + 1
+        self._advance(min(k, self._n_horizon))
 
     def _advance(self, k: int) -> None:
         assert self._state is not None
@@ -478,6 +559,19 @@ class OnlineRecognizer:
             done = self._n_rollout
             self._engine.advance(self._state, n_steps, self._rollout[done : done + n_steps])
             self._n_rollout += n_steps
+
+
+def _first_decision(
+    running: Array, rows: NDArray[np.int64], onset_row: int, log_threshold: float
+) -> int:
+    """The first accumulated sample at which the two smallest errors differ by more than
+    log Υ (a single hypothesis: the first sample), or -1."""
+    if running.shape[1] < 2:
+        return 0 if len(running) else -1
+    two = np.partition(running, 1, axis=1)[:, :2]
+    with np.errstate(invalid="ignore"):
+        hits = np.flatnonzero(two[:, 1] - two[:, 0] > log_threshold)
+    return int(hits[0]) if hits.size else -1
 
 
 class _RolloutEngine:
@@ -542,8 +636,11 @@ class RecognitionResult:
     decision: Decision | None
     onset_time: float | None
     rollouts: Array
-    """Simulated positions from the onset, shape (n_steps, n_hypotheses, d)."""
+    """The simulations from the onset in the observer's clock (each at its best tempo),
+    shape (n_steps, n_hypotheses, d)."""
     rollout_dt: float
+    tempos: Array
+    """Each hypothesis' best tempo α at the end, shape (n_hypotheses,)."""
 
 
 def recognize(

@@ -84,7 +84,7 @@ FIGURES: tuple[str, ...] = (
     "suggestions.png",
 )
 
-_COLORS = {"CLP": "tab:blue", "DMP": "tab:orange", "DTW": "tab:green"}
+_COLORS = {"CLP": "tab:blue", "CLP-paper": "tab:purple", "DMP": "tab:orange", "DTW": "tab:green"}
 
 
 @dataclass(frozen=True)

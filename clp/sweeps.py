@@ -45,8 +45,10 @@ from clp.recordings import Recording
 
 Array = NDArray[np.float64]
 
-#: Recognizers compared in the report, in display order.
-METHODS: tuple[str, ...] = ("CLP", "DMP", "DTW")
+#: Recognizers compared in the report, in display order: the default CLP recognizer
+#: (tempo bank, path-weighted errors), the paper's (equal time stamps, eq. 11 over
+#: time), and the two baselines.
+METHODS: tuple[str, ...] = ("CLP", "CLP-paper", "DMP", "DTW")
 
 Bounds = tuple[float, float]
 
@@ -61,7 +63,12 @@ class Recognizers:
 
     def available(self) -> tuple[str, ...]:
         """Methods that can run (CLP always; a baseline when trained)."""
-        have = {"CLP": True, "DMP": self.dmp is not None, "DTW": self.dtw is not None}
+        have = {
+            "CLP": True,
+            "CLP-paper": True,
+            "DMP": self.dmp is not None,
+            "DTW": self.dtw is not None,
+        }
         return tuple(m for m in METHODS if have[m])
 
 
@@ -93,6 +100,9 @@ def method_trace(
     """One recording's trace by ``method`` (``CLP``, ``DMP`` or ``DTW``)."""
     if method == "CLP":
         return trace(recognizers.model_set, rec, condition, config, bounds)
+    if method == "CLP-paper":
+        paper = RecognitionConfig.paper(threshold=(config or RecognitionConfig()).threshold)
+        return trace(recognizers.model_set, rec, condition, paper, bounds)
     if method == "DMP" and recognizers.dmp is not None:
         return dmp_trace(recognizers.dmp, rec, condition, config, bounds)
     if method == "DTW" and recognizers.dtw is not None:

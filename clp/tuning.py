@@ -1,9 +1,10 @@
 """Choosing the recognizer's defaults on the training split alone (cross-validation).
 
-The recognizer has parameters the paper does not give: τ of the error
-normalisation and the length of the causal window (its onset speed follows
-from the window by :func:`clp.learning.online_onset_speed`). They are chosen
-here by a written procedure that reads only training recordings:
+The recognizer has parameters the paper does not give: the error scale (κ of
+the default, path-weighted recognizer; τ of the paper's, time-weighted one),
+the weight c of the velocity error, and the length of the causal window (its
+onset speed follows from the window by :func:`clp.learning.online_onset_speed`).
+They are chosen here by a written procedure that reads only training recordings:
 
 1. The training recordings are grouped by start position (single-linkage
    clusters of their first observed wrist sample, linked below
@@ -15,18 +16,27 @@ here by a written procedure that reads only training recordings:
    each fold a model set is learned from the other folds
    (:func:`clp.learning.train_model_set`, the same training configuration),
    and every held-out recording is recognized under the paper's protocol
-   (observation cut at the movement's end, §IV.B) once per causal window.
-3. τ does not change a trace but its scale (errors are ∝ 1/τ), so every τ
-   of the grid is read off the same traces.
-4. The rule: the candidate (τ, window) with the highest pooled success rate
-   at Υ among those whose mean decision fraction is at most
-   ``max_decision_fraction`` (the paper's "recognized before 50 % is
-   completed on average"); ties go to the earlier decisions, then to the
-   smaller τ. If no candidate decides early enough, the earliest one.
+   (observation cut at the movement's end, §IV.B), plain and under the
+   tuning's conditions (by default replayed at 0.5× and 2×, and with 40 % of
+   the movement occluded at the beginning and at the end: transformations of
+   training recordings), once per causal window and velocity weight c with
+   the default recognizer, and once per causal window with the paper's.
+3. The error scale does not change a trace but its scale (errors are ∝ 1/κ,
+   ∝ 1/τ), so every κ and τ of the grids is read off the same traces.
+4. The rule: the candidate (window, c, κ) with the highest score — the pooled
+   success rate at Υ, averaged over the conditions — among those whose mean
+   decision fraction on the plain observations is at most
+   ``max_decision_fraction`` (0.4: the paper's "recognized before 50 % is
+   completed on average", with a margin); ties go to the earlier decisions,
+   then to the smaller scale. If no candidate decides early enough, the
+   earliest one.
+   The paper's recognizer gets its τ by the same rule at the chosen window
+   (for the ablations and the baselines, which share its normalisation).
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -55,20 +65,36 @@ Progress = Callable[[str], None]
 
 @dataclass(frozen=True)
 class TuningConfig:
-    """The grid and the rule of :func:`tune`."""
+    """The grids and the rule of :func:`tune`."""
 
     folds: int = 3
     """Folds of the cross-validation over start positions."""
+    error_path_constants: tuple[float, ...] = (
+        0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003, 0.004, 0.006, 0.008, 0.012,
+    )  # fmt: skip
+    """Grid of κ (the default recognizer's error scale)."""
+    velocity_weights: tuple[float, ...] = (0.05, 0.15, 0.3)
+    """Grid of c (the default recognizer's velocity weight)."""
     error_time_constants: tuple[float, ...] = (
         0.001, 0.0015, 0.002, 0.0025, 0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 0.02,
     )  # fmt: skip
-    """Grid of τ (s)."""
-    causal_windows_s: tuple[float, ...] = (0.1, 0.15, 0.2)
+    """Grid of τ (s) (the paper's recognizer's error scale)."""
+    causal_windows_s: tuple[float, ...] = (0.1, 0.15)
     """Grid of causal window lengths (s)."""
+    conditions: tuple[Condition, ...] = (
+        Condition(),
+        Condition(speed=0.5),
+        Condition(speed=2.0),
+        Condition("begin", 0.4),
+        Condition("end", 0.4),
+    )
+    """The held-out recordings are recognized under each (the first must be the plain
+    observation); a candidate's score is its mean success over them."""
     threshold: float = 4.0
     """Υ at which candidates are compared (the paper's)."""
-    max_decision_fraction: float = 0.5
-    """Largest acceptable mean decision fraction (the paper: before 50 % on average)."""
+    max_decision_fraction: float = 0.4
+    """Largest acceptable mean decision fraction of the plain observations (the
+    paper: before 50 % on average; 0.4 leaves a margin for new data)."""
     start_link: float = 0.1
     """Starts closer than this × ℓ belong to one group (one start position)."""
     seed: int = 0
@@ -77,10 +103,12 @@ class TuningConfig:
     def __post_init__(self) -> None:
         if self.folds < 2:
             raise ValueError(f"folds must be >= 2, got {self.folds}")
-        if not self.error_time_constants or min(self.error_time_constants) <= 0:
-            raise ValueError("error_time_constants must be a non-empty grid of values > 0")
-        if not self.causal_windows_s or min(self.causal_windows_s) <= 0:
-            raise ValueError("causal_windows_s must be a non-empty grid of values > 0")
+        for name in ("error_path_constants", "error_time_constants", "causal_windows_s"):
+            grid = getattr(self, name)
+            if not grid or min(grid) <= 0:
+                raise ValueError(f"{name} must be a non-empty grid of values > 0")
+        if not self.velocity_weights or min(self.velocity_weights) < 0:
+            raise ValueError("velocity_weights must be a non-empty grid of values >= 0")
         if not self.threshold >= 1:
             raise ValueError(f"threshold must be >= 1, got {self.threshold}")
         if not 0 < self.max_decision_fraction <= 1:
@@ -89,25 +117,40 @@ class TuningConfig:
             )
         if not self.start_link > 0:
             raise ValueError(f"start_link must be > 0, got {self.start_link}")
+        if not self.conditions or self.conditions[0] != Condition():
+            raise ValueError("conditions must start with the plain observation, Condition()")
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """One point of the grid and its cross-validated outcome."""
+    """One point of a grid and its cross-validated outcome."""
 
-    error_time_constant: float
+    recognizer: str
+    """``default`` (path-weighted, tempo bank) or ``paper``."""
     causal_window_s: float
+    velocity_weight: float
+    error_scale: float
+    """κ (default) or τ in s (paper)."""
     success_rate: float
-    """Decided in time and right, over every held-out recording."""
+    """Decided in time and right, over every held-out recording (plain observations)."""
     undecided: int
     mean_decision_fraction: float | None
+    score: float
+    """Mean success over the tuning's conditions."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)
 class TuningResult:
-    """What :func:`tune` chose, and the grid it chose from."""
+    """What :func:`tune` chose, and the grids it chose from."""
 
     chosen: Candidate
+    """The default recognizer's choice."""
+    chosen_paper: Candidate
+    """The paper's recognizer's τ at the chosen window."""
     candidates: tuple[Candidate, ...]
     config: TuningConfig
     n_recordings: int
@@ -119,16 +162,6 @@ class TuningResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready record (written into the model set, printed by ``clp tune --json``)."""
-
-        def row(c: Candidate) -> dict[str, Any]:
-            return {
-                "error_time_constant": c.error_time_constant,
-                "causal_window_s": c.causal_window_s,
-                "success_rate": c.success_rate,
-                "undecided": c.undecided,
-                "mean_decision_fraction": c.mean_decision_fraction,
-            }
-
         cfg = self.config
         return {
             "procedure": "clp.tuning.tune",
@@ -139,8 +172,9 @@ class TuningResult:
             "threshold": cfg.threshold,
             "max_decision_fraction": cfg.max_decision_fraction,
             "seed": cfg.seed,
-            "chosen": row(self.chosen),
-            "candidates": [row(c) for c in self.candidates],
+            "chosen": self.chosen.to_dict(),
+            "chosen_paper": self.chosen_paper.to_dict(),
+            "candidates": [c.to_dict() for c in self.candidates],
         }
 
 
@@ -169,8 +203,18 @@ def assign_folds(groups: NDArray[np.int64], folds: int, seed: int) -> NDArray[np
 
 
 def scaled(trace: Trace, factor: float) -> Trace:
-    """The trace with its errors multiplied by ``factor`` (a change of τ)."""
+    """The trace with its errors multiplied by ``factor`` (a change of κ or τ)."""
     return replace(trace, errors=trace.errors * factor)
+
+
+def _references(config: TuningConfig) -> list[tuple[str, float, RecognitionConfig]]:
+    """(recognizer, c, config with unit error scale) of every trace set."""
+    u = config.threshold
+    out = [
+        ("default", c, RecognitionConfig(threshold=u, velocity_weight=c, error_path_constant=1.0))
+        for c in config.velocity_weights
+    ]
+    return [*out, ("paper", 0.0, RecognitionConfig.paper(threshold=u, error_time_constant=1.0))]
 
 
 def tune(
@@ -180,14 +224,14 @@ def tune(
     workers: int = 1,
     progress: Progress | None = None,
 ) -> TuningResult:
-    """Choose τ and the causal window by cross-validation on the training split.
+    """Choose the recognizers' defaults by cross-validation on the training split.
 
     Only ``dataset.train()`` is read; the procedure is in the module docstring.
 
     Args:
         dataset: the data set; only its training recordings are used.
         training: how the fold models are learned (the final model's config).
-        config: the grid and the rule.
+        config: the grids and the rule.
         workers: processes for training and recognition.
         progress: called with a one-line message after each step.
     """
@@ -200,8 +244,13 @@ def tune(
     groups = start_groups(recordings, config.start_link * length_scale(demos))
     fold = assign_folds(groups, config.folds, config.seed)
     labels = hypothesis_labels(dataset.actions, dataset.objects)
-    reference = RecognitionConfig(threshold=config.threshold, error_time_constant=1.0)
-    held: dict[float, list[Trace]] = {w: [] for w in config.causal_windows_s}
+    references = _references(config)
+    conditions = list(config.conditions)
+    held: dict[tuple[float, int], list[list[Trace]]] = {
+        (w, r): [[] for _ in conditions]
+        for w in config.causal_windows_s
+        for r in range(len(references))
+    }
     for k in range(config.folds):
         inside = [r for r, f in zip(recordings, fold, strict=True) if f != k]
         outside = [r for r, f in zip(recordings, fold, strict=True) if f == k]
@@ -209,21 +258,42 @@ def tune(
         model_set = train_model_set(sub, training, seed=config.seed + k, workers=workers)
         for w in config.causal_windows_s:
             ms = with_causal_window(model_set, inside, w)
-            (trs,) = traces(ms, outside, [Condition()], reference, workers)
-            held[w].extend(trs)
+            for r, (_, _, reference) in enumerate(references):
+                runs = traces(ms, outside, conditions, reference, workers)
+                for i, trs in enumerate(runs):
+                    held[(w, r)][i].extend(trs)
         if progress is not None:
             progress(f"fold {k + 1}/{config.folds}: {len(inside)} in, {len(outside)} held out")
     candidates = []
-    for w in config.causal_windows_s:
-        for tau in config.error_time_constants:
-            res = outcomes_from_traces(
-                [scaled(tr, 1.0 / tau) for tr in held[w]], labels, config.threshold
-            )
+    for (w, r), per_condition in held.items():
+        name, c, _ = references[r]
+        grid = config.error_path_constants if name == "default" else config.error_time_constants
+        for sigma in grid:
+            results = [
+                outcomes_from_traces(
+                    [scaled(tr, 1.0 / sigma) for tr in trs], labels, config.threshold
+                )
+                for trs in per_condition
+            ]
+            plain = results[0]
+            score = float(np.mean([res.success_rate for res in results]))
             candidates.append(
-                Candidate(tau, w, res.success_rate, res.undecided, res.mean_decision_fraction)
-            )
+                Candidate(
+                    name, w, c, sigma, plain.success_rate, plain.undecided,
+                    plain.mean_decision_fraction, score,
+                )
+            )  # fmt: skip
+    chosen = choose(
+        [c for c in candidates if c.recognizer == "default"], config.max_decision_fraction
+    )
+    paper = [
+        c
+        for c in candidates
+        if c.recognizer == "paper" and c.causal_window_s == chosen.causal_window_s
+    ]
     return TuningResult(
-        chosen=choose(candidates, config.max_decision_fraction),
+        chosen=chosen,
+        chosen_paper=choose(paper, config.max_decision_fraction),
         candidates=tuple(candidates),
         config=config,
         n_recordings=len(recordings),
@@ -240,8 +310,8 @@ def choose(candidates: Sequence[Candidate], max_decision_fraction: float) -> Can
 
     early = [c for c in candidates if fraction(c) <= max_decision_fraction]
     if not early:
-        return min(candidates, key=lambda c: (fraction(c), c.error_time_constant))
-    return min(early, key=lambda c: (-c.success_rate, fraction(c), c.error_time_constant))
+        return min(candidates, key=lambda c: (fraction(c), c.error_scale))
+    return min(early, key=lambda c: (-c.score, fraction(c), c.error_scale))
 
 
 def with_causal_window(
@@ -263,5 +333,9 @@ def apply_tuning(
     """The model set with the chosen defaults (its training ``recordings`` give the onset)."""
     tuned = with_causal_window(model_set, recordings, result.chosen.causal_window_s)
     return replace(
-        tuned, error_time_constant=result.chosen.error_time_constant, tuning=result.to_dict()
+        tuned,
+        error_path_constant=result.chosen.error_scale,
+        velocity_weight=result.chosen.velocity_weight,
+        error_time_constant=result.chosen_paper.error_scale,
+        tuning=result.to_dict(),
     )

@@ -86,6 +86,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="keep the samples after the movement's end (late decisions are not successes)",
     )
+    p.add_argument(
+        "--recognizer",
+        default="default",
+        choices=["default", "paper"],
+        help="default: the speed-invariant recognizer (tempo bank, errors along the path); "
+        "paper: positions at equal time stamps, errors over time (eq. 11)",
+    )
     p.add_argument("--workers", type=int, default=workers)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_evaluate)
@@ -131,22 +138,28 @@ def train_with_progress(
 
 def describe_choice(result) -> str:
     """One line: what the tuning chose and how it scored on the held-out folds."""
-    c = result.chosen
-    frac = "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
+
+    def frac(c) -> str:
+        return "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
+
+    c, p = result.chosen, result.chosen_paper
     return (
-        f"chose τ = {c.error_time_constant:g} s, causal window = {c.causal_window_s:g} s "
-        f"(held-out success {c.success_rate:.3f}, undecided {c.undecided}, mean decision "
-        f"fraction {frac}; {result.config.folds} folds over {result.n_groups} start "
-        f"positions, {result.n_recordings} training recordings)"
+        f"chose causal window = {c.causal_window_s:g} s, κ = {c.error_scale:g}, velocity "
+        f"weight c = {c.velocity_weight:g} (held-out success {c.success_rate:.3f}, undecided "
+        f"{c.undecided}, mean decision fraction {frac(c)}, score {c.score:.3f}); the paper's "
+        "recognizer τ = "
+        f"{p.error_scale:g} s ({p.success_rate:.3f} at {frac(p)}); {result.config.folds} folds "
+        f"over {result.n_groups} start positions, {result.n_recordings} training recordings"
     )
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from clp.recognition import RecognitionConfig, error_time_constant
+    from clp.recognition import RecognitionConfig, error_scale, error_time_constant
 
     model_set = train_with_progress(
         args.dataset, args.out, args.seed, args.workers, tune=not args.no_tune
     )
+    sigma, cv = error_scale(RecognitionConfig(), model_set)
     if args.json:
         out = {
             "out": args.out,
@@ -164,6 +177,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             "length_scale": model_set.length_scale,
             "onset_speed": model_set.onset_speed,
             "online_onset_speed": model_set.online_onset_speed,
+            "error_path_constant": sigma,
+            "velocity_weight": cv,
             "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
             "causal_window_s": model_set.smoothing.causal_window_s,
             "tuning": model_set.tuning,
@@ -180,10 +195,11 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{np.array2string(m.goal_offset, precision=3)}"
         )
     tau = error_time_constant(RecognitionConfig(), model_set)
-    source = "tuned on the training split" if model_set.tuning else "library default"
+    source = "tuned on the training split" if model_set.tuning else "library defaults"
     print(
-        f"recognition: τ = {tau:g} s, causal window = {model_set.smoothing.causal_window_s:g} s, "
-        f"onset speed {model_set.online_onset_speed:.4g} ({source})"
+        f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "
+        f"{model_set.smoothing.causal_window_s:g} s, onset speed "
+        f"{model_set.online_onset_speed:.4g}; the paper's recognizer τ = {tau:g} s"
     )
     print(f"wrote {args.out}")
     return 0
@@ -204,13 +220,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
         json.dump(result.to_dict(), sys.stdout)
         print()
         return 0
-    print("τ (s)    window (s)  success  undecided  mean decision fraction")
+    print(
+        "recognizer  window (s)  c      scale     success  undecided  mean decision fraction  "
+        "score (all conditions)"
+    )
     for c in result.candidates:
         frac = "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
-        mark = "  <- chosen" if c == result.chosen else ""
+        mark = "  <- chosen" if c in (result.chosen, result.chosen_paper) else ""
         print(
-            f"{c.error_time_constant:<8g} {c.causal_window_s:<11g} {c.success_rate:.3f}    "
-            f"{c.undecided:<10d} {frac}{mark}"
+            f"{c.recognizer:<11} {c.causal_window_s:<11g} {c.velocity_weight:<6g} "
+            f"{c.error_scale:<9g} {c.success_rate:.3f}    {c.undecided:<10d} {frac:<23} "
+            f"{c.score:.3f}{mark}"
         )
     print(describe_choice(result))
     return 0
@@ -266,9 +286,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if recs is None:
         recs = dataset.recordings
     condition = Condition(args.occlusion, args.occluded_fraction, args.speed, args.observe_rest)
-    result = evaluate(
-        model_set, recs, condition, RecognitionConfig(threshold=args.threshold), args.workers
+    config = (
+        RecognitionConfig.paper(threshold=args.threshold)
+        if args.recognizer == "paper"
+        else RecognitionConfig(threshold=args.threshold)
     )
+    result = evaluate(model_set, recs, condition, config, args.workers)
     summary = result.to_dict()
     if args.json:
         json.dump(summary, sys.stdout)

@@ -164,7 +164,7 @@ def test_compiled_rollouts_equal_the_reference_step(small_dataset, small_model_s
     ms = small_model_set
     rec = small_dataset.test()[1]
     objs = objects_of(rec, ms)
-    res = recognize(ms, rec.t, rec.wrist, objs)
+    res = recognize(ms, rec.t, rec.wrist, objs, RecognitionConfig.paper())  # one tempo, α = 1
     hyps = hypotheses(ms, objs)
     goals = np.stack([h.goal for h in hyps])
     x0 = res.rollouts[0]

@@ -9,10 +9,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from clp.evaluation import trace
+from clp.evaluation import Condition, trace
 from clp.learning import TrainingConfig
 from clp.model_io import load_model_set, save_model_set
-from clp.recognition import RecognitionConfig, error_time_constant
+from clp.recognition import RecognitionConfig, error_scale, error_time_constant
 from clp.recordings import read_dataset, write_dataset
 from clp.tuning import (
     Candidate,
@@ -28,7 +28,12 @@ from server.cli import main
 
 #: A grid small enough for tests: two folds, two windows, four τ.
 QUICK = TuningConfig(
-    folds=2, error_time_constants=(0.002, 0.004, 0.008, 0.016), causal_windows_s=(0.1, 0.15)
+    folds=2,
+    error_path_constants=(0.001, 0.002, 0.004),
+    velocity_weights=(0.0, 0.15),
+    conditions=(Condition(), Condition(speed=2.0)),
+    error_time_constants=(0.002, 0.004, 0.008, 0.016),
+    causal_windows_s=(0.1, 0.15),
 )
 FAST = TrainingConfig(max_epochs=3, patience=1)
 
@@ -57,21 +62,32 @@ def test_folds_hold_whole_groups():
 
 def test_the_rule_prefers_success_among_early_candidates():
     c = [
-        Candidate(0.002, 0.1, 0.80, 0, 0.30),
-        Candidate(0.004, 0.1, 0.90, 0, 0.45),
-        Candidate(0.004, 0.2, 0.90, 0, 0.40),  # as good, earlier
-        Candidate(0.008, 0.1, 0.95, 2, 0.60),  # better but too late on average
+        Candidate("default", 0.1, 0.0, 0.002, 0.80, 0, 0.30, 0.80),
+        Candidate("default", 0.1, 0.0, 0.004, 0.90, 0, 0.45, 0.90),
+        Candidate("default", 0.2, 0.0, 0.004, 0.90, 0, 0.40, 0.90),  # as good, earlier
+        Candidate("default", 0.1, 0.0, 0.008, 0.95, 2, 0.60, 0.95),  # better but too late
     ]
     assert choose(c, 0.5) == c[2]
     # Nothing early enough: the earliest.
     assert choose(c, 0.2) == c[0]
 
 
-def test_tau_only_scales_the_errors(small_model_set, small_dataset):
+@pytest.mark.parametrize(
+    ("unit", "config"),
+    [
+        (RecognitionConfig(error_path_constant=1.0), RecognitionConfig(error_path_constant=0.002)),
+        (
+            RecognitionConfig.paper(error_time_constant=1.0),
+            RecognitionConfig.paper(error_time_constant=0.004),
+        ),
+    ],
+)
+def test_the_error_scale_only_scales_the_errors(small_model_set, small_dataset, unit, config):
     rec = small_dataset.test()[0]
-    ref = trace(small_model_set, rec, config=RecognitionConfig(error_time_constant=1.0))
-    direct = trace(small_model_set, rec, config=RecognitionConfig(error_time_constant=0.004))
-    np.testing.assert_allclose(scaled(ref, 1 / 0.004).errors, direct.errors, rtol=1e-9)
+    ref = trace(small_model_set, rec, config=unit)
+    direct = trace(small_model_set, rec, config=config)
+    sigma = config.error_path_constant or config.error_time_constant
+    np.testing.assert_allclose(scaled(ref, 1 / sigma).errors, direct.errors, rtol=1e-9)
 
 
 @pytest.fixture(scope="module")
@@ -98,13 +114,20 @@ def test_tuning_never_opens_a_test_recording(folder, small_dataset, tmp_path):
 def test_the_choice_travels_with_the_model_set(small_model_set, small_dataset, tmp_path):
     result = tune(small_dataset, FAST, QUICK)
     tuned = apply_tuning(small_model_set, small_dataset.train(), result)
-    assert tuned.error_time_constant == result.chosen.error_time_constant
-    assert tuned.smoothing.causal_window_s == result.chosen.causal_window_s
-    assert error_time_constant(RecognitionConfig(), tuned) == result.chosen.error_time_constant
-    # An explicit τ still wins over the tuned one.
-    assert error_time_constant(RecognitionConfig(error_time_constant=0.01), tuned) == 0.01
+    chosen, paper = result.chosen, result.chosen_paper
+    assert chosen.recognizer == "default" and paper.recognizer == "paper"
+    assert paper.causal_window_s == chosen.causal_window_s
+    assert tuned.smoothing.causal_window_s == chosen.causal_window_s
+    assert error_scale(RecognitionConfig(), tuned) == (chosen.error_scale, chosen.velocity_weight)
+    assert error_scale(RecognitionConfig.paper(), tuned) == (paper.error_scale, 0.0)
+    assert error_time_constant(RecognitionConfig(), tuned) == paper.error_scale
+    # An explicit value still wins over the tuned one.
+    assert error_scale(RecognitionConfig(error_path_constant=0.01), tuned)[0] == 0.01
+    assert error_scale(RecognitionConfig(velocity_weight=0.5), tuned)[1] == 0.5
     back = load_model_set(save_model_set(tuned, tmp_path / "m"))
     assert back.error_time_constant == tuned.error_time_constant
+    assert back.error_path_constant == tuned.error_path_constant
+    assert back.velocity_weight == tuned.velocity_weight
     assert back.smoothing == tuned.smoothing
     assert back.online_onset_speed == tuned.online_onset_speed
     assert back.tuning == json.loads(json.dumps(result.to_dict()))
@@ -122,7 +145,10 @@ def test_clp_tune_and_train_need_no_test_files(folder, small_dataset, tmp_path, 
     assert main(["train", str(blind), "--out", str(tmp_path / "m"), "--json"]) == 0
     trained = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert trained["tuning"]["folds"] == 3
-    assert trained["error_time_constant"] == trained["tuning"]["chosen"]["error_time_constant"]
+    chosen = trained["tuning"]["chosen"]
+    assert trained["error_path_constant"] == chosen["error_scale"]
+    assert trained["velocity_weight"] == chosen["velocity_weight"]
+    assert trained["error_time_constant"] == trained["tuning"]["chosen_paper"]["error_scale"]
 
 
 def test_bad_tuning_configs_are_refused():
@@ -132,3 +158,5 @@ def test_bad_tuning_configs_are_refused():
         TuningConfig(max_decision_fraction=0)
     with pytest.raises(ValueError, match="error_time_constants"):
         replace(QUICK, error_time_constants=())
+    with pytest.raises(ValueError, match="velocity_weights"):
+        replace(QUICK, velocity_weights=(-1.0,))
