@@ -55,8 +55,7 @@ def test_client_success_rate_equals_evaluate(live, model_set, paper_test):
         if outcome.decision_fraction is not None:
             assert result.fraction == pytest.approx(outcome.decision_fraction, abs=1e-9)
     assert all(
-        any(v in r.describe() for v in ("right", "wrong", "late", "undecided"))
-        for r in results
+        any(v in r.describe() for v in ("right", "wrong", "late", "undecided")) for r in results
     )
 
 
