@@ -44,6 +44,7 @@ from clp.evaluation import (
 from clp.learning import ModelSet
 from clp.recognition import (
     RecognitionConfig,
+    error_scale,
     error_time_constant,
     hypothesis_labels,
     recognition_signals,
@@ -233,6 +234,8 @@ def compute_report(
         "dataset": dataset.name,
         "model_set": model_set.dataset_name,
         "recognition": {
+            "error_path_constant": error_scale(RecognitionConfig(), model_set)[0],
+            "velocity_weight": error_scale(RecognitionConfig(), model_set)[1],
             "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
             "causal_window_s": model_set.smoothing.causal_window_s,
             "online_onset_speed": model_set.online_onset_speed or model_set.onset_speed,
@@ -688,8 +691,12 @@ def report_markdown(rep: dict, command: str = "") -> str:
             else "the library defaults (not tuned for this model set)"
         )
         lines += [
-            f"Recognition defaults: τ = {rc['error_time_constant']:g} s, causal window "
-            f"{rc['causal_window_s']:g} s, onset speed {rc['online_onset_speed']:.4g}; {source}.",
+            f"Recognition defaults, {source}: causal window {rc['causal_window_s']:g} s, onset "
+            f"speed {rc['online_onset_speed']:.4g}; CLP (the default recognizer: a bank of "
+            f"tempos 0.25–4×, errors along the path) κ = {rc.get('error_path_constant', 0):g}, "
+            f"velocity weight c = {rc.get('velocity_weight', 0):g}; CLP-paper (positions at "
+            f"equal time stamps, errors over time, eq. 11) and the baselines τ = "
+            f"{rc['error_time_constant']:g} s.",
             "",
         ]
     lines += [
@@ -717,9 +724,17 @@ def report_markdown(rep: dict, command: str = "") -> str:
     )
     lines += ["", "## CLP against the baselines", ""]
     lines += [
-        "DMP: one phase DMP per action (§II.A), given the true start and the mean training "
-        "duration. DTW: nearest neighbour of the observed prefix among the training "
-        "demonstrations (open-begin, open-end DTW). Same errors' normalisation (τ) and Υ rule.",
+        "CLP: the default recognizer (a bank of tempos, errors along the observed path with a "
+        "relative velocity term). CLP-paper: the paper's (positions at equal time stamps, "
+        "errors over time, eq. 11). DMP: one phase DMP per action (§II.A, eq. 1–4, with "
+        "amplitude scaling (g − x0) and temporal scaling), given the true movement start t0 "
+        "and, as duration, the action's mean training duration; it simulates from the first "
+        "causal estimate at or after t0. DTW: nearest neighbour of the observed prefix among "
+        "the training demonstrations (open-begin, open-end DTW), from the CLP's causal onset. "
+        "Neither baseline stamps an error before the CLP's causal onset sample. The baselines "
+        "and CLP-paper share the errors' time normalisation τ (tuned for CLP-paper) and the Υ "
+        "rule; their error scales differ, so the threshold-free accuracy vs fraction observed "
+        "below is the fairer comparison.",
         "",
     ]
     side = rep["side_by_side"]

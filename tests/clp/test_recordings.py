@@ -484,3 +484,21 @@ def test_dataset_manifest_is_written_last(tmp_path, monkeypatch):
     written.clear()
     write_dataset(tmp_path / "set", ds)
     assert written[-1] == "manifest.json" and len(written) == len(ds) + 1
+
+
+def test_reading_one_split_opens_no_other_file(tmp_path):
+    from clp.recordings import read_dataset, write_dataset
+    from clp.synthetic import ProtocolConfig, generate_dataset
+
+    config = dataclasses.replace(ProtocolConfig(), grid_points=2, test_per_pair=1)
+    data = generate_dataset(config, seed=1, name="tiny")
+    write_dataset(tmp_path / "d", data)
+    for rec in data.test():
+        (tmp_path / "d" / f"{rec.name}.csv").unlink()
+    train = read_dataset(tmp_path / "d", splits=("train",))
+    assert [r.name for r in train.recordings] == [r.name for r in data.train()]
+    assert train.test() == ()
+    with pytest.raises(ValueError, match="does not exist"):
+        read_dataset(tmp_path / "d")
+    with pytest.raises(ValueError, match=r"unknown split\(s\) \['validation'\]"):
+        read_dataset(tmp_path / "d", splits=("validation",))

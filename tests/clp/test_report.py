@@ -131,7 +131,7 @@ def test_report_runs_on_the_small_set_and_writes_every_figure(
     for name in FIGURES:
         assert f"({name})" in text
     rep = json.loads((out / "report.json").read_text())
-    assert rep["methods"] == ["CLP", "DMP", "DTW"]
+    assert rep["methods"] == ["CLP", "CLP-paper", "DMP", "DTW"]
     assert rep["n_test"] == len(small_dataset.test()[::4])
     # 0 % occluded and speed 1 are the plain traces.
     plain = rep["clp"]["success_rate"]
