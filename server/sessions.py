@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from clp.evaluation import Condition
+from clp.evaluation import Condition, is_late
 from clp.learning import ModelSet
 from clp.recordings import Recording
 from server.actors import DragActor, IdleActor, ReplayActor
@@ -548,6 +548,7 @@ class Session:
                 "label": decision.label,
                 "t": decision.t,
                 "fraction": g.decision_fraction,
+                "late": is_late(g.decision_fraction),
             }
         elif last is not None and last.decision is not None:
             action, obj = last.decision[:-1].split("(")
@@ -557,6 +558,7 @@ class Session:
                 "label": last.decision,
                 "t": last.decision_t,
                 "fraction": last.fraction,
+                "late": last.late,
             }
         else:
             last_decision = None

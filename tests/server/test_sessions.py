@@ -39,7 +39,13 @@ def test_session_life_cycle(client):
     s = r.json()
     assert s["kind"] == "api" and s["phase"] == "waiting" and s["robot_phase"] == "rest"
     assert s["threshold"] == 3 and s["objects"]["LO"] == [0.0, -0.15, 0.0]
-    assert s["score"] == {"right": 0, "wrong": 0, "undecided": 0, "mean_decision_percent": None}
+    assert s["score"] == {
+        "right": 0,
+        "wrong": 0,
+        "late": 0,
+        "undecided": 0,
+        "mean_decision_percent": None,
+    }
     assert client.get(f"/api/sessions/{s['id']}").json()["id"] == s["id"]
     listed = client.get("/api/sessions").json()
     assert listed == {"max_sessions": 3, "open": 1, "viewer": 0, "api": 1}  # no ids
