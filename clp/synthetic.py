@@ -226,6 +226,13 @@ class ProtocolConfig:
             marker_noise_correlation=0.5,
         )
 
+    @classmethod
+    def tempo(cls) -> ProtocolConfig:
+        """The default actor with a natural tempo variation: each reach's duration varies
+        by ±30 % (log-normal std 0.3, instead of 0.1) around T₀ + k·L, within 0.5–3.0 s,
+        so that a recognizer meets slower and faster reaches than most demonstrations."""
+        return cls(duration_jitter=0.3, duration_range=(0.5, 3.0))
+
     def object_positions(self) -> dict[str, Array]:
         """Object centres by name, shape (3,) each."""
         return {

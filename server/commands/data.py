@@ -33,10 +33,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     gen.add_argument("out_dir", metavar="OUT_DIR", type=Path, help="destination folder")
     gen.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    gen.add_argument(
+    preset = gen.add_mutually_exclusive_group()
+    preset.add_argument(
         "--variant",
         action="store_true",
         help="use ProtocolConfig.variant(): slower, more curved, noisier reaches",
+    )
+    preset.add_argument(
+        "--tempo",
+        action="store_true",
+        help="use ProtocolConfig.tempo(): the default reaches with ±30 %% tempo variation "
+        "per recording",
     )
     gen.add_argument("--name", help="data-set name (default: the folder's name)")
     gen.set_defaults(func=generate_recordings)
@@ -85,14 +92,19 @@ def generate_recordings(args: argparse.Namespace) -> int:
     out: Path = args.out_dir
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a folder")
-    config = ProtocolConfig.variant() if args.variant else ProtocolConfig()
+    preset = "variant" if args.variant else "tempo" if args.tempo else "default"
+    config = {
+        "default": ProtocolConfig,
+        "variant": ProtocolConfig.variant,
+        "tempo": ProtocolConfig.tempo,
+    }[preset]()
     name = args.name or out.resolve().name
     dataset = generate_dataset(config, seed=args.seed, name=name)
     generator = dict(dataset.generator or {})
-    generator["preset"] = "variant" if args.variant else "default"
+    generator["preset"] = preset
     where = "OUT_DIR" if out.is_absolute() else out.as_posix()
     command = f"clp generate-recordings {where} --seed {args.seed}"
-    generator["command"] = command + (" --variant" if args.variant else "")
+    generator["command"] = command + ("" if preset == "default" else f" --{preset}")
     generator["decimals"] = GENERATED_DECIMALS
     dataset = dataclasses.replace(dataset, generator=generator)
     write_dataset(out, dataset, decimals=GENERATED_DECIMALS)

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 COMMITTED = {
     "paper-protocol": (ProtocolConfig(), 0),
     "paper-protocol-variant": (ProtocolConfig.variant(), 1),
+    "paper-protocol-tempo": (ProtocolConfig.tempo(), 2),
 }
 #: Decimals of the committed CSVs (server.commands.data.GENERATED_DECIMALS).
 COMMITTED_DECIMALS = 3
@@ -344,3 +345,20 @@ def test_golden_recording_is_a_committed_test_recording():
     golden = (ROOT / "tests" / "data" / "golden_R_LO.csv").read_bytes()
     committed = (ROOT / "recordings" / "paper-protocol" / "test" / "R_LO_00.csv").read_bytes()
     assert golden == committed
+
+
+def test_the_tempo_preset_varies_each_reachs_duration_by_about_30_percent():
+    config = ProtocolConfig.tempo()
+    default = dataclasses.replace(config, duration_jitter=0.1, duration_range=(0.8, 1.6))
+    assert default == ProtocolConfig()
+    rng = np.random.default_rng(5)
+    low, high = config.workspace()
+    goal = np.array(config.lo_position)
+    durations = {}
+    for name, cfg in (("tempo", config), ("default", default)):
+        durations[name] = [
+            synthesize_reach(cfg, rng, rng.uniform(low, high), goal, "L").movement_duration
+            for _ in range(80)
+        ]
+    assert 0.2 < np.std(np.log(durations["tempo"])) < 0.45
+    assert np.std(np.log(durations["tempo"])) > 1.5 * np.std(np.log(durations["default"]))
