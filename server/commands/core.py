@@ -22,8 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="learn one CLP per action from a data set's training split",
         description=(
             "Learn one CLP per action from the training split (test recordings are not "
-            "read), after choosing the recognizer's defaults (τ, causal window) by "
-            "cross-validation over start positions inside the training split (clp tune)."
+            "read), after choosing the recognizers' defaults (causal window; κ and c of the "
+            "default recognizer; τ of the paper's) by cross-validation over start positions "
+            "inside the training split (clp tune). A value given by flag overrides the choice."
         ),
     )
     p.add_argument("dataset", metavar="DATASET_DIR", help=DATASET_HELP)
@@ -35,6 +36,30 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="skip the cross-validation; keep the library's recognition defaults",
     )
+    p.add_argument(
+        "--causal-window",
+        type=float,
+        metavar="S",
+        help="causal window (s) instead of the tuned one (default: tuned)",
+    )
+    p.add_argument(
+        "--error-path-constant",
+        type=float,
+        metavar="K",
+        help="κ of the default recognizer instead of the tuned one (default: tuned)",
+    )
+    p.add_argument(
+        "--velocity-weight",
+        type=float,
+        metavar="C",
+        help="c of the default recognizer instead of the tuned one (default: tuned)",
+    )
+    p.add_argument(
+        "--error-time-constant",
+        type=float,
+        metavar="T",
+        help="τ (s) of the paper's recognizer instead of the tuned one (default: tuned)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_train)
 
@@ -43,9 +68,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="choose the recognizer's defaults by cross-validation on the training split",
         description=(
             "k-fold cross-validation over start positions inside the training split "
-            "(clp.tuning): τ and the causal window with the best held-out success at Υ "
-            "among those deciding before --max-decision-fraction of the movement on "
-            "average. Reads no test recording; prints the grid and the choice."
+            "(clp.tuning): the causal window, κ and c of the default recognizer with the best "
+            "held-out success at Υ (averaged over plain, 0.5×, 2× and 40 %% occluded at the "
+            "beginning and the end) among those deciding before --max-decision-fraction of "
+            "the movement on average, and τ of the paper's recognizer by the same rule. "
+            "Reads no test recording; prints the grid and the choice."
         ),
     )
     p.add_argument("dataset", metavar="DATASET_DIR", help=DATASET_HELP)
@@ -53,9 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--max-decision-fraction",
         type=float,
-        default=0.5,
+        default=0.4,
         metavar="F",
-        help="largest acceptable mean decision fraction (default 0.5)",
+        help="largest acceptable mean decision fraction of plain observations (default 0.4)",
     )
     p.add_argument("--seed", type=int, default=0, help="seeds folds and training (default 0)")
     p.add_argument("--workers", type=int, default=workers, help=f"processes (default {workers})")
@@ -131,10 +158,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def train_with_progress(
-    dataset_dir: str, out: str, seed: int = 0, workers: int = 2, tune: bool = True
+    dataset_dir: str,
+    out: str,
+    seed: int = 0,
+    workers: int = 2,
+    tune: bool = True,
+    overrides: dict[str, float] | None = None,
 ):
     """Tune (unless ``tune`` is False), train and save a model set, with progress on
-    stderr; returns the ModelSet. Only the training split is read."""
+    stderr; returns the ModelSet. Only the training split is read.
+
+    ``overrides`` (``causal_window_s``, ``error_path_constant``, ``velocity_weight``,
+    ``error_time_constant``) replace the tuned or default values."""
     from tqdm import tqdm
 
     from clp.learning import TrainingConfig, train_model_set
@@ -143,6 +178,7 @@ def train_with_progress(
     from clp.tuning import TuningConfig, apply_tuning
     from clp.tuning import tune as tune_defaults
 
+    check_overrides(overrides or {})
     dataset = read_dataset(dataset_dir, splits=("train",))
     config = TrainingConfig()
     result = None
@@ -169,8 +205,36 @@ def train_with_progress(
         bar.close()
     if result is not None:
         model_set = apply_tuning(model_set, dataset.train(), result)
+    if overrides:
+        model_set = override_defaults(model_set, dataset.train(), overrides)
     save_model_set(model_set, out)
     return model_set
+
+
+def check_overrides(overrides: dict[str, float]) -> None:
+    """Raise ValueError naming the first unknown or out-of-range recognition default."""
+    known = {"causal_window_s", "error_path_constant", "velocity_weight", "error_time_constant"}
+    unknown = set(overrides) - known
+    if unknown:
+        raise ValueError(f"unknown recognition defaults {sorted(unknown)}; known {sorted(known)}")
+    for name, value in overrides.items():
+        low = 0.0 if name == "velocity_weight" else None
+        if not (value >= 0 if low is not None else value > 0):
+            raise ValueError(f"{name} must be {'>= 0' if low is not None else '> 0'}, got {value}")
+
+
+def override_defaults(model_set, recordings, overrides: dict[str, float]):
+    """The model set with the given recognition defaults; recorded in its tuning record."""
+    from dataclasses import replace
+
+    from clp.tuning import with_causal_window
+
+    check_overrides(overrides)
+    if "causal_window_s" in overrides:
+        model_set = with_causal_window(model_set, recordings, overrides["causal_window_s"])
+    fields = {k: v for k, v in overrides.items() if k != "causal_window_s"}
+    tuning = dict(model_set.tuning or {}) | {"overrides": dict(overrides)}
+    return replace(model_set, tuning=tuning, **fields)
 
 
 def describe_choice(result) -> str:
@@ -195,8 +259,18 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     from clp.recognition import RecognitionConfig, error_scale, error_time_constant
 
+    overrides = {
+        name: value
+        for name, value in (
+            ("causal_window_s", args.causal_window),
+            ("error_path_constant", args.error_path_constant),
+            ("velocity_weight", args.velocity_weight),
+            ("error_time_constant", args.error_time_constant),
+        )
+        if value is not None
+    }
     model_set = train_with_progress(
-        args.dataset, args.out, args.seed, args.workers, tune=not args.no_tune
+        args.dataset, args.out, args.seed, args.workers, tune=not args.no_tune, overrides=overrides
     )
     sigma, cv = error_scale(RecognitionConfig(), model_set)
     if args.json:
@@ -235,7 +309,12 @@ def cmd_train(args: argparse.Namespace) -> int:
             f"{np.array2string(m.goal_offset, precision=3)}"
         )
     tau = error_time_constant(RecognitionConfig(), model_set)
-    source = "tuned on the training split" if model_set.tuning else "library defaults"
+    tuned = bool(model_set.tuning and "chosen" in model_set.tuning)
+    source = "tuned on the training split" if tuned else "library defaults"
+    if model_set.tuning and "overrides" in model_set.tuning:
+        source += ", with " + ", ".join(
+            f"{k} = {v:g}" for k, v in model_set.tuning["overrides"].items()
+        )
     print(
         f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "
         f"{model_set.smoothing.causal_window_s:g} s, onset speed "

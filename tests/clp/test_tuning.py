@@ -160,3 +160,20 @@ def test_bad_tuning_configs_are_refused():
         replace(QUICK, error_time_constants=())
     with pytest.raises(ValueError, match="velocity_weights"):
         replace(QUICK, velocity_weights=(-1.0,))
+
+
+def test_clp_train_flags_override_the_defaults(folder, tmp_path, capsys):
+    out = tmp_path / "m"
+    args = ["train", str(folder), "--out", str(out), "--no-tune", "--json"]
+    flags = ["--causal-window", "0.12", "--error-path-constant", "0.003", "--velocity-weight", "0"]
+    assert main([*args, *flags]) == 0
+    trained = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert trained["causal_window_s"] == 0.12
+    assert trained["error_path_constant"] == 0.003 and trained["velocity_weight"] == 0.0
+    assert trained["tuning"] == {
+        "overrides": {"causal_window_s": 0.12, "error_path_constant": 0.003, "velocity_weight": 0.0}
+    }
+    back = load_model_set(out)
+    assert error_scale(RecognitionConfig(), back) == (0.003, 0.0)
+    assert main([*args, "--error-path-constant", "0"]) == 1
+    assert "error_path_constant must be > 0, got 0.0" in capsys.readouterr().err
