@@ -268,10 +268,14 @@ def lasa_training_config() -> TrainingConfig:
       data's support and falls back to the straight spring path; on fold 0
       the held-out DTW distance per sample is 8.4 mm with K = 25, 5.7 mm with
       K = 4 (6.3 with K = 9, 6.7 with K = 2.25).
+    * ``time_scale`` = 1: these settings are absolute (a documented comparison);
+      plain ``clp train`` derives the time scale from the demonstrations'
+      durations instead.
     """
     return TrainingConfig(
         smoothing=SmoothingConfig(onset_speed=1e-6),
         primitive=PrimitiveConfig(K=4.0, D=4.0),
+        time_scale=1.0,
     )
 
 

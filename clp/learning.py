@@ -55,7 +55,11 @@ class TrainingConfig:
     primitive: PrimitiveConfig = field(default_factory=PrimitiveConfig)
     """Dynamics; its ``length_scale`` is replaced by the one measured on the data."""
     smoothing: SmoothingConfig = field(default_factory=SmoothingConfig)
-    """Smoothing and the onset/end speed rule."""
+    """Smoothing and the onset/end speed rule (windows for a 1-s reach)."""
+    time_scale: float | None = None
+    """s: the data's movement duration relative to a 1-s reach; K, D, p0, p2 and
+    the smoothing windows (written for a 1-s reach) are scaled by it. None
+    derives it from the demonstrations: their median duration / 1 s."""
     init_D: float = 10.0
     """LWPR's initial distance metric on range-normalised inputs. Wider than
     the reference's 25: on the paper-protocol set it gives ~80 receptive fields
@@ -88,6 +92,8 @@ class TrainingConfig:
             raise ValueError(
                 f"validation_fraction must be in (0, 1), got {self.validation_fraction}"
             )
+        if self.time_scale is not None and not self.time_scale > 0:
+            raise ValueError(f"time_scale must be > 0, got {self.time_scale}")
         if not 0 <= self.support_low < self.support_high <= 1:
             raise ValueError("need 0 <= support_low < support_high <= 1")
 
@@ -154,6 +160,45 @@ def demonstrations(
     """The data set's onset/end speed threshold and every recording as a demonstration."""
     threshold = speed_threshold(peak_speeds(recordings, smoothing), smoothing)
     return threshold, [demonstration(r, threshold, smoothing) for r in recordings]
+
+
+REFERENCE_DURATION = 1.0
+"""The movement duration (s) the time constants of ``PrimitiveConfig`` and
+``SmoothingConfig`` are written for: a human reach."""
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The training recordings as demonstrations, with what was derived from them."""
+
+    time_scale: float
+    """s: the demonstrations' median duration / :data:`REFERENCE_DURATION` (or the
+    configured one)."""
+    smoothing: SmoothingConfig
+    """The smoothing with its windows scaled by s."""
+    threshold: float
+    """The onset/end speed threshold."""
+    demos: list[Demonstration]
+
+
+def prepare(recordings: Sequence[Recording], config: TrainingConfig) -> Prepared:
+    """Derive the data's time scale and speed threshold, then cut every recording.
+
+    The time scale comes from a first pass with the configured (1-s) windows:
+    the median duration of the movements; the windows are scaled by it and the
+    recordings cut again. Nothing here depends on the length or time unit of
+    the data: the threshold is relative to the peak speeds and the windows to
+    the movements' duration.
+    """
+    scale = config.time_scale
+    if scale is None:
+        _, first = demonstrations(recordings, config.smoothing)
+        scale = float(np.median([d.duration for d in first])) / REFERENCE_DURATION
+        if not scale > 0:
+            raise ValueError("the demonstrations have no duration")
+    smoothing = config.smoothing.time_scaled(scale)
+    threshold, demos = demonstrations(recordings, smoothing)
+    return Prepared(scale, smoothing, threshold, demos)
 
 
 def length_scale(demos: Sequence[Demonstration]) -> float:
@@ -278,6 +323,10 @@ class ModelSet:
     """κ of the default recognizer (path weighting), chosen as τ; 0: the default."""
     velocity_weight: float | None = None
     """c of the default recognizer, chosen as τ; None: the default."""
+    time_scale: float = 1.0
+    """s: how much longer than a 1-s reach this data's movements are; the
+    primitive's and the smoothing's time constants are scaled by it, and so are
+    the recognizer's simulation horizon and the tuning's causal windows."""
     tuning: Mapping[str, Any] | None = None
     """How the recognition defaults were chosen (:meth:`clp.tuning.TuningResult.to_dict`),
     or None when they were not tuned."""
@@ -483,8 +532,11 @@ def train_model_set(
     recordings = dataset.train()
     if not recordings:
         raise ValueError(f"data set {dataset.name!r} has no training recordings")
-    threshold, demos = demonstrations(recordings, config.smoothing)
-    primitive = replace(config.primitive, length_scale=length_scale(demos))
+    prepared = prepare(recordings, config)
+    threshold, demos, smoothing = prepared.threshold, prepared.demos, prepared.smoothing
+    primitive = replace(
+        config.primitive.time_scaled(prepared.time_scale), length_scale=length_scale(demos)
+    )
     rng = np.random.default_rng(seed)
     jobs = []
     for i, action in enumerate(dataset.actions):
@@ -510,14 +562,15 @@ def train_model_set(
     else:
         models = {job[0]: _train_action(*job, progress) for job in jobs}
     return ModelSet(
-        online_onset_speed=online_onset_speed(recordings, threshold, config.smoothing),
+        online_onset_speed=online_onset_speed(recordings, threshold, smoothing),
         actions=tuple(dataset.actions),
         objects=tuple(dataset.objects),
         dims=demos[0].x.shape[1],
         models=models,
         primitive=primitive,
-        smoothing=config.smoothing,
+        smoothing=smoothing,
         onset_speed=threshold,
         training=config,
         dataset_name=dataset.name,
+        time_scale=prepared.time_scale,
     )

@@ -97,6 +97,7 @@ def save_model_set(model_set: ModelSet, folder: str | os.PathLike) -> Path:
             "error_time_constant": model_set.error_time_constant,
             "error_path_constant": model_set.error_path_constant,
             "velocity_weight": model_set.velocity_weight,
+            "time_scale": model_set.time_scale,
             "tuning": model_set.tuning,
             "primitive": dataclasses.asdict(model_set.primitive),
             "smoothing": dataclasses.asdict(model_set.smoothing),
@@ -155,10 +156,13 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
             name: float(manifest.get(name, 0.0))
             for name in ("error_time_constant", "error_path_constant")
         }
+        time_scale = float(manifest.get("time_scale", 1.0))
         weight = manifest.get("velocity_weight")
         velocity_weight = None if weight is None else float(weight)
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: missing or bad field ({exc})") from None
+    if not (np.isfinite(time_scale) and time_scale > 0):
+        raise ValueError(f"{path}: time_scale must be > 0, got {time_scale}")
     for name, value in [*constants.items(), ("velocity_weight", velocity_weight or 0.0)]:
         if not (np.isfinite(value) and value >= 0):
             raise ValueError(f"{path}: {name} must be >= 0, got {value}")
@@ -210,5 +214,6 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         error_time_constant=constants["error_time_constant"],
         error_path_constant=constants["error_path_constant"],
         velocity_weight=velocity_weight,
+        time_scale=time_scale,
         tuning=tuning,
     )

@@ -8,16 +8,18 @@ Two variants with the same meaning:
   now and evaluated at the newest one, using the real time stamps, so missing
   samples and irregular rates need no special case.
 
-The onset and end of a movement are where the speed crosses a threshold: the
-paper's 0.05 m/s, or a fraction of the typical peak speed for data sets whose
-speeds are far from a human arm's (see :func:`speed_threshold`).
+The onset and end of a movement are where the speed crosses a threshold: by
+default a fraction of the data set's typical peak speed (5 %: 0.047 m/s for
+reaches peaking at 0.95 m/s, the paper's 0.05 m/s), which does not depend on
+the length or the time unit; an absolute threshold can be given instead
+(see :func:`speed_threshold`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -54,11 +56,13 @@ class SmoothingConfig:
     """Order of the causal fit whose speed decides the onset. A line: a
     quadratic's slope at the end of its window is several times noisier and
     crosses 0.05 m/s at rest; the line's lag only delays the onset."""
-    onset_speed: float = 0.05
-    """The paper's speed threshold (m/s) for the start and end of a movement."""
+    onset_speed: float | None = None
+    """An absolute speed threshold (data units per second) for the start and end
+    of a movement, e.g. the paper's 0.05 m/s; the smaller of it and the relative
+    one applies. None (the default): the relative threshold alone."""
     relative_onset: float = 0.05
-    """Threshold as a fraction of the data set's median peak speed; the smaller
-    of the two applies, so human-arm data (peaks ~1 m/s) use the paper's rule."""
+    """Threshold as a fraction of the data set's median peak speed (5 % of a
+    human reach's ~1 m/s is the paper's 0.05 m/s)."""
 
     def __post_init__(self) -> None:
         if not self.window_s > 0:
@@ -67,16 +71,24 @@ class SmoothingConfig:
             raise ValueError(f"causal_window_s must be > 0, got {self.causal_window_s}")
         if self.order < 1 or self.causal_order < 1 or self.onset_order < 1:
             raise ValueError("order, causal_order and onset_order must be >= 1")
-        if not self.onset_speed > 0:
+        if self.onset_speed is not None and not self.onset_speed > 0:
             raise ValueError(f"onset_speed must be > 0, got {self.onset_speed}")
         if not 0 < self.relative_onset < 1:
             raise ValueError(f"relative_onset must be in (0, 1), got {self.relative_onset}")
+
+    def time_scaled(self, scale: float) -> SmoothingConfig:
+        """The windows for movements ``scale`` times as long (the defaults are written
+        for a 1-s reach)."""
+        return replace(
+            self, window_s=self.window_s * scale, causal_window_s=self.causal_window_s * scale
+        )
 
 
 def speed_threshold(peak_speeds: Array, config: SmoothingConfig) -> float:
     """Onset/end threshold for a data set whose movements have these peak speeds."""
     peak = float(np.median(np.asarray(peak_speeds, dtype=float)))
-    return min(config.onset_speed, config.relative_onset * peak)
+    relative = config.relative_onset * peak
+    return relative if config.onset_speed is None else min(config.onset_speed, relative)
 
 
 def fill_gaps(t: Array, x: Array) -> Array:

@@ -18,7 +18,7 @@ demonstrations the primitive is the critically damped spring K, D to g.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,6 +66,14 @@ class PrimitiveConfig:
     wf_min: float = 0.02
     """Smallest w_f that eq. 10 divides by; samples below it carry no
     information about f (their w_f·f is ~0) and are left out of learning."""
+
+    def time_scaled(self, scale: float) -> PrimitiveConfig:
+        """The same dynamics for movements ``scale`` times as long: K/s², D/s, p0/s and
+        p2·s (the defaults are written for a 1-s reach), so that x(t/s) of a solution
+        is a solution; dt, the control period, is kept."""
+        return replace(
+            self, K=self.K / scale**2, D=self.D / scale, p0=self.p0 / scale, p2=self.p2 * scale
+        )
 
     def __post_init__(self) -> None:
         if not self.K > 0:

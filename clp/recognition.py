@@ -84,9 +84,10 @@ class RecognitionConfig:
     error_time_constant: float | None = None
     """τ (s): the error scale of ``time`` weighting (smaller decides earlier)."""
     horizon_s: float = 3.0
-    """Length (s) of the mental simulation; later samples compare with its end (a
-    reach of the demonstrations has settled by then: longer changed no decision
-    on the paper-protocol training folds)."""
+    """Length of the mental simulation, in seconds of a 1-s reach (it is scaled by
+    the model set's time scale); later samples compare with its end (a reach of
+    the demonstrations has settled by then: longer changed no decision on the
+    paper-protocol training folds)."""
     onset_speed: float | None = None
     """Speed that starts the observation; None takes the model set's."""
     onset_backdate: float = 0.5
@@ -316,7 +317,8 @@ class OnlineRecognizer:
         self._sigma, self._velocity_weight = error_scale(self.config, model_set)
         self._path = self.config.weighting == "path"
         self._tempos = self.config.tempos
-        self._n_horizon = int(np.ceil(self.config.horizon_s / model_set.primitive.dt))
+        horizon = self.config.horizon_s * model_set.time_scale
+        self._n_horizon = int(np.ceil(horizon / model_set.primitive.dt))
         self.reset()
 
     def reset(self) -> None:

@@ -49,9 +49,9 @@ from clp.evaluation import Condition, Trace, outcomes_from_traces, traces
 from clp.learning import (
     ModelSet,
     TrainingConfig,
-    demonstrations,
     length_scale,
     online_onset_speed,
+    prepare,
     train_model_set,
 )
 from clp.recognition import RecognitionConfig, hypothesis_labels
@@ -80,7 +80,7 @@ class TuningConfig:
     )  # fmt: skip
     """Grid of τ (s) (the paper's recognizer's error scale)."""
     causal_windows_s: tuple[float, ...] = (0.1, 0.15)
-    """Grid of causal window lengths (s)."""
+    """Grid of causal window lengths (s, for a 1-s reach: scaled by the data's time scale)."""
     conditions: tuple[Condition, ...] = (
         Condition(),
         Condition(speed=0.5),
@@ -240,23 +240,22 @@ def tune(
     recordings = dataset.train()
     if not recordings:
         raise ValueError(f"data set {dataset.name!r} has no training recordings")
-    _, demos = demonstrations(recordings, training.smoothing)
-    groups = start_groups(recordings, config.start_link * length_scale(demos))
+    prepared = prepare(recordings, training)
+    groups = start_groups(recordings, config.start_link * length_scale(prepared.demos))
+    windows = [w * prepared.time_scale for w in config.causal_windows_s]
     fold = assign_folds(groups, config.folds, config.seed)
     labels = hypothesis_labels(dataset.actions, dataset.objects)
     references = _references(config)
     conditions = list(config.conditions)
     held: dict[tuple[float, int], list[list[Trace]]] = {
-        (w, r): [[] for _ in conditions]
-        for w in config.causal_windows_s
-        for r in range(len(references))
+        (w, r): [[] for _ in conditions] for w in windows for r in range(len(references))
     }
     for k in range(config.folds):
         inside = [r for r, f in zip(recordings, fold, strict=True) if f != k]
         outside = [r for r, f in zip(recordings, fold, strict=True) if f == k]
         sub = replace(dataset, recordings=tuple(inside), splits=("train",) * len(inside))
         model_set = train_model_set(sub, training, seed=config.seed + k, workers=workers)
-        for w in config.causal_windows_s:
+        for w in windows:
             ms = with_causal_window(model_set, inside, w)
             for r, (_, _, reference) in enumerate(references):
                 runs = traces(ms, outside, conditions, reference, workers)

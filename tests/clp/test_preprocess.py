@@ -132,9 +132,18 @@ def test_movement_segment_and_threshold():
     assert movement_segment(speed, 0.05) == (2, 4)
     with pytest.raises(ValueError, match="never exceeds"):
         movement_segment(speed, 1.0)
-    cfg = SmoothingConfig()
-    assert speed_threshold(np.array([1.0, 1.2]), cfg) == 0.05
+    cfg = SmoothingConfig()  # relative: 5 % of the median peak, in any unit
+    assert speed_threshold(np.array([1.0, 1.2]), cfg) == pytest.approx(0.055)
+    assert speed_threshold(np.array([1000.0, 1200.0]), cfg) == pytest.approx(55.0)
     assert speed_threshold(np.array([0.1, 0.1]), cfg) == pytest.approx(0.005)
+    paper = SmoothingConfig(onset_speed=0.05)  # an absolute threshold caps it
+    assert speed_threshold(np.array([1.0, 1.2]), paper) == 0.05
+    assert speed_threshold(np.array([0.1, 0.1]), paper) == pytest.approx(0.005)
+
+
+def test_time_scaling_scales_the_windows():
+    cfg = SmoothingConfig().time_scaled(2.0)
+    assert (cfg.window_s, cfg.causal_window_s) == (0.5, 0.3)
 
 
 def test_compiled_velocity_of_a_single_sample_is_refused():

@@ -128,3 +128,14 @@ def test_generator_matches_rollout_when_fed_its_own_state():
 def test_config_validation(field, value, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
         PrimitiveConfig(**{field: value})
+
+
+def test_time_scaled_dynamics_replay_the_same_path_slower():
+    """K/s², D/s, p0/s, p2·s: with f ≡ 0, the rollout from (x0, v0/s) is x(t/s)."""
+    cfg = PrimitiveConfig(dt=0.001)
+    slow = cfg.time_scaled(2.0)
+    assert (slow.K, slow.D, slow.p0, slow.p2) == (cfg.K / 4, cfg.D / 2, cfg.p0 / 2, cfg.p2 * 2)
+    x0, v0, g = np.array([0.3, -0.1, 0.2]), np.array([0.2, 0.1, 0.0]), np.zeros(3)
+    fast_path, _, _ = rollout(x0, v0, g, no_forcing, cfg, 1000)
+    slow_path, _, _ = rollout(x0, v0 / 2, g, no_forcing, slow, 2000)
+    assert_close(slow_path[::2], fast_path, atol=2e-3)

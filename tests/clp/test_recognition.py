@@ -124,12 +124,10 @@ def test_decisions_do_not_depend_on_the_length_unit(small_dataset, small_trainin
     )  # fmt: skip
     mm = replace(sub, recordings=tuple(scaled(r, 1000.0) for r in sub.recordings))
     ms_m = train_model_set(sub, small_training_config)
-    cfg_mm = replace(
-        small_training_config,
-        smoothing=replace(small_training_config.smoothing, onset_speed=50.0),
-    )
-    ms_mm = train_model_set(mm, cfg_mm)
+    ms_mm = train_model_set(mm, small_training_config)  # the same configuration: no unit in it
     assert ms_mm.length_scale == pytest.approx(1000 * ms_m.length_scale)
+    assert ms_mm.onset_speed == pytest.approx(1000 * ms_m.onset_speed)
+    assert ms_mm.time_scale == pytest.approx(ms_m.time_scale)
     agree = 0
     tests = sub.test()[::3]
     for rec in tests:
@@ -226,3 +224,29 @@ def test_a_single_hypothesis_is_decided_at_once_in_both_paths(small_dataset, sma
     assert batch.decision is not None and online.decision is not None
     assert batch.decision.t == online.decision.t
     assert batch.decision.t == pytest.approx(batch.onset_time, abs=0.2)
+
+
+def test_decisions_do_not_depend_on_the_time_unit(small_dataset, small_training_config):
+    """Every recording twice as slow (time stamps × 2): the derived time scale doubles, K
+    and D scale with it, and the model set decides the same, twice as late."""
+    from dataclasses import replace
+
+    from clp.learning import train_model_set
+
+    slow = replace(
+        small_dataset, recordings=tuple(replace(r, t=2 * r.t) for r in small_dataset.recordings)
+    )
+    ms_1 = train_model_set(small_dataset, small_training_config)
+    ms_2 = train_model_set(slow, small_training_config)
+    assert ms_2.time_scale == pytest.approx(2 * ms_1.time_scale, rel=0.02)
+    assert ms_2.primitive.K == pytest.approx(ms_1.primitive.K / 4, rel=0.05)
+    assert ms_2.onset_speed == pytest.approx(ms_1.onset_speed / 2, rel=0.05)
+    agree = 0
+    tests = small_dataset.test()
+    for rec in tests:
+        a = recognize(ms_1, rec.t, rec.wrist, objects_of(rec, ms_1)).decision
+        b = recognize(ms_2, 2 * rec.t, rec.wrist, objects_of(rec, ms_2)).decision
+        agree += (a is None and b is None) or (
+            a is not None and b is not None and a.label == b.label and abs(b.t - 2 * a.t) < 0.1
+        )
+    assert agree >= 0.85 * len(tests)

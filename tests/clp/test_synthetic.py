@@ -329,8 +329,9 @@ def test_same_seed_same_data_other_seed_other_data():
 @pytest.mark.parametrize("name", sorted(COMMITTED))
 def test_committed_datasets_regenerate_byte_identical(name, dataset, variant_dataset):
     folder = ROOT / "recordings" / name
-    regenerated = dataset if name == "paper-protocol" else variant_dataset
     config, seed = COMMITTED[name]
+    fixtures = {"paper-protocol": dataset, "paper-protocol-variant": variant_dataset}
+    regenerated = fixtures[name] if name in fixtures else generate_dataset(config, seed=seed)
     committed = read_dataset(folder)
     assert committed.generator["seed"] == seed
     assert ProtocolConfig.from_dict(committed.generator["config"]) == config
