@@ -35,6 +35,8 @@ class PrimitiveConfig:
     """Parameters of the transformation system and of the weighting factor.
 
     The paper leaves K, D, p0, p1, p2 open; the defaults are justified per field.
+    They are written for a 1-s reach: learning scales the time constants by the
+    data's time scale (:meth:`time_scaled`, ``clp.learning.prepare``).
     """
 
     K: float = 25.0

@@ -288,6 +288,9 @@ def cmd_train(args: argparse.Namespace) -> int:
                 for name, m in model_set.models.items()
             },
             "length_scale": model_set.length_scale,
+            "time_scale": model_set.time_scale,
+            "K": model_set.primitive.K,
+            "D": model_set.primitive.D,
             "onset_speed": model_set.onset_speed,
             "online_onset_speed": model_set.online_onset_speed,
             "error_path_constant": sigma,
@@ -315,6 +318,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         source += ", with " + ", ".join(
             f"{k} = {v:g}" for k, v in model_set.tuning["overrides"].items()
         )
+    p = model_set.primitive
+    print(
+        f"derived from the demonstrations: time scale {model_set.time_scale:.3g} (K = {p.K:.3g}, "
+        f"D = {p.D:.3g}), length scale ℓ = {model_set.length_scale:.3g}, onset/end speed "
+        f"{model_set.onset_speed:.3g}"
+    )
     print(
         f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "
         f"{model_set.smoothing.causal_window_s:g} s, onset speed "

@@ -145,6 +145,7 @@ def test_clp_tune_and_train_need_no_test_files(folder, small_dataset, tmp_path, 
     assert main(["train", str(blind), "--out", str(tmp_path / "m"), "--json"]) == 0
     trained = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert trained["tuning"]["folds"] == 3
+    assert trained["time_scale"] > 0 and trained["K"] > 0  # derived from the data
     chosen = trained["tuning"]["chosen"]
     assert trained["error_path_constant"] == chosen["error_scale"]
     assert trained["velocity_weight"] == chosen["velocity_weight"]
