@@ -8,10 +8,22 @@ Notation (the paper's):
     rs        recognition signals, a softmax of negative cumulative errors (eq. 11–12)
     Υ         decision threshold on rs_top1 / rs_top2
 
+For one's own arrays: ``ClosedLoopPrimitive().fit(demos).rollout(x0, goal)``, and
+``Recognizer(fit_actions({...}), objects)`` (:mod:`clp.closed_loop_primitive`).
+
 The package is pure numpy math (numba for LWPR's inner loops); it never imports
 the server, the simulator or the 3-D scene.
 """
 
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _distribution_version
+
+from clp.closed_loop_primitive import (
+    ClosedLoopPrimitive,
+    Recognizer,
+    assemble_model_set,
+    fit_actions,
+)
 from clp.evaluation import Condition, EvaluationResult, evaluate
 from clp.learning import ModelSet, TrainingConfig, train_model_set
 from clp.lwpr import LWPR, LWPRConfig
@@ -21,8 +33,15 @@ from clp.primitive import Generator, PrimitiveConfig, rollout
 from clp.recognition import Decision, OnlineRecognizer, RecognitionConfig, recognize
 from clp.recordings import Dataset, Recording, read_dataset, read_recording, write_dataset
 
+try:
+    __version__: str = _distribution_version("clp-game")
+except PackageNotFoundError:  # a checkout on sys.path, not installed
+    __version__ = "0.0.0+unknown"
+del PackageNotFoundError, _distribution_version
+
 __all__ = [
     "LWPR",
+    "ClosedLoopPrimitive",
     "Condition",
     "Dataset",
     "Decision",
@@ -33,10 +52,14 @@ __all__ = [
     "OnlineRecognizer",
     "PrimitiveConfig",
     "RecognitionConfig",
+    "Recognizer",
     "Recording",
     "SmoothingConfig",
     "TrainingConfig",
+    "__version__",
+    "assemble_model_set",
     "evaluate",
+    "fit_actions",
     "load_model_set",
     "read_dataset",
     "read_recording",

@@ -15,3 +15,21 @@ def test_importing_clp_loads_no_server_simulator_or_web_framework():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_the_version_is_the_installed_distributions():
+    from importlib.metadata import version
+
+    import clp
+
+    assert clp.__version__ == version("clp-game")
+
+
+def test_the_package_declares_its_type_hints_and_exports_the_array_api():
+    from pathlib import Path
+
+    import clp
+
+    assert (Path(clp.__file__).parent / "py.typed").is_file()
+    for name in ("ClosedLoopPrimitive", "Recognizer", "fit_actions", "assemble_model_set"):
+        assert name in clp.__all__ and hasattr(clp, name)
