@@ -14,9 +14,10 @@ conventions of DMP libraries (dfki-ric ``movement_primitives``, ``pydmps``)::
 
 Nothing here re-derives the math: the demonstrations become
 :class:`~clp.recordings.Recording` objects and go through
-:func:`clp.learning.demonstration`, :func:`~clp.learning.training_samples` and
-:func:`~clp.learning.fit_forcing` (by way of the learner of one action that
-:func:`~clp.learning.train_model_set` uses); rollouts are
+:func:`clp.learning.prepare` (time scale, onset threshold,
+:func:`~clp.learning.demonstration`), :func:`~clp.learning.training_samples`
+and :func:`~clp.learning.fit_forcing` (by way of the learner of one action
+that :func:`~clp.learning.train_model_set` uses); rollouts are
 :func:`primitive.primitive.rollout`, and the recognizer is
 :class:`clp.recognition.OnlineRecognizer` on a :class:`~clp.learning.ModelSet`
 assembled from the fitted primitives.
@@ -29,25 +30,25 @@ the object's position given to :meth:`ClosedLoopPrimitive.fit` (0 without
 objects: the goal is the object). The recognizer's hypothesis "action a on
 object o" then aims at o's position + a's goal offset.
 
-Units: positions in metres and times in seconds, as the paper's data, or any
-length unit with ``TrainingConfig.smoothing.onset_speed`` given in it (the
-movement's onset and end are where the speed crosses the smaller of that
-speed and 5 % of the typical peak speed).
+Units: the docstrings say metres and seconds, as the paper's data, but any
+length unit works unchanged: the onset threshold is relative to the peak
+speeds, ℓ is measured on the data, and the dynamics' time constants are
+scaled to the demonstrations' median duration (``TrainingConfig.time_scale``).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal, overload
+from typing import Literal, TypeVar, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from clp.learning import (
     ActionModel,
-    Demonstration,
     ModelSet,
+    Prepared,
     TrainingConfig,
     _train_action,
     demonstration,
@@ -55,9 +56,10 @@ from clp.learning import (
     lwpr_forcing,
     online_onset_speed,
     peak_speeds,
+    prepare,
 )
 from clp.lwpr import LWPR
-from clp.preprocess import speed_threshold
+from clp.preprocess import SmoothingConfig, speed_threshold
 from clp.primitive import Forcing, Generator, PrimitiveConfig, rollout
 from clp.recognition import (
     Decision,
@@ -73,6 +75,8 @@ Array = NDArray[np.float64]
 #: Times of the demonstrations: None (the primitive's step, ``config.primitive.dt``),
 #: one sampling interval in seconds for all, or time stamps per demonstration.
 Times = float | Sequence[ArrayLike] | None
+
+_T = TypeVar("_T")
 
 _OBJECT = "object"
 """Marker name of the acted object inside the internal recordings."""
@@ -199,25 +203,27 @@ def _recordings(
     return out
 
 
-def _preprocess(
-    recordings: Sequence[Recording], config: TrainingConfig
-) -> tuple[float, list[Demonstration]]:
-    """:func:`clp.learning.demonstrations`, one recording at a time so a failure names it."""
-    peaks = []
+def _prepare(recordings: Sequence[Recording], config: TrainingConfig) -> Prepared:
+    """:func:`clp.learning.prepare`, after the first pass of it (smoothing with the
+    configured windows, the onset threshold, the cut) one recording at a time, so
+    that a failure names the demonstration."""
+    smoothing = config.smoothing
+    if config.time_scale is not None:
+        smoothing = smoothing.time_scaled(config.time_scale)
+    peaks = [_named(rec, lambda r: peak_speeds([r], smoothing)[0]) for rec in recordings]
+    threshold = speed_threshold(np.asarray(peaks), smoothing)
     for rec in recordings:
-        try:
-            peaks.append(peak_speeds([rec], config.smoothing)[0])
-        except ValueError as exc:
-            raise ValueError(f"{rec.name}: {exc}") from None
-    threshold = speed_threshold(np.asarray(peaks), config.smoothing)
-    demos = []
-    for rec in recordings:
-        try:
-            demos.append(demonstration(rec, threshold, config.smoothing))
-        except ValueError as exc:
-            text = str(exc)
-            raise ValueError(text if rec.name in text else f"{rec.name}: {text}") from None
-    return threshold, demos
+        _named(rec, lambda r: demonstration(r, threshold, smoothing))
+    return prepare(recordings, config)
+
+
+def _named(rec: Recording, check: Callable[[Recording], _T]) -> _T:
+    """``check(rec)``, its ValueError prefixed with the recording's name."""
+    try:
+        return check(rec)
+    except ValueError as exc:
+        text = str(exc)
+        raise ValueError(text if rec.name in text else f"{rec.name}: {text}") from None
 
 
 # ------------------------------------------------------------------ the primitive
@@ -231,7 +237,12 @@ class FittedPrimitive:
     """The learned CLP: LWPR forcing term, goal offset (m, shape (d,)), the
     demonstrations' count and mean duration (s), epochs and validation nMSE."""
     primitive: PrimitiveConfig
-    """Dynamics, with ``length_scale`` ℓ (m) measured on (or given for) the data."""
+    """Dynamics: time constants scaled by ``time_scale``, ``length_scale`` ℓ (m)
+    measured on (or given for) the data."""
+    smoothing: SmoothingConfig
+    """Smoothing, its windows scaled by ``time_scale``."""
+    time_scale: float
+    """s: the demonstrations' median duration / 1 s (or ``TrainingConfig.time_scale``)."""
     onset_speed: float
     """Speed (m/s) that marks the start and end of a movement in these demonstrations."""
     online_onset_speed: float
@@ -252,12 +263,13 @@ class ClosedLoopPrimitive:
     Parameters
     ----------
     config : TrainingConfig
-        Dynamics, smoothing and LWPR settings (the paper's by default).
+        Dynamics, smoothing and LWPR settings (the paper's by default); its
+        ``time_scale`` None derives the time scale from the demonstrations.
     length_scale : float or None
         ℓ (m), the reach amplitude the dynamics refer to. None measures it on
         the demonstrations (their median onset-to-goal distance); primitives
         combined in one :class:`Recognizer` need the same ℓ, which
-        :func:`fit_actions` sets for them.
+        :func:`fit_actions` sets for them (and one time scale).
     seed : int
         Seeds the held-out demonstration and LWPR's epoch order.
 
@@ -289,7 +301,7 @@ class ClosedLoopPrimitive:
 
         Each demonstration is smoothed, cut to its movement (onset to end by
         speed) and translated to its own end point, as
-        :func:`clp.learning.demonstration` does; the forcing term is learned by
+        :func:`clp.learning.prepare` does for a data set; the forcing term is learned by
         LWPR epochs with early stopping on one held-out demonstration (about
         ``config.validation_fraction`` of them).
 
@@ -325,9 +337,12 @@ class ClosedLoopPrimitive:
         stamps = _time_stamps(times, positions, self.config.primitive.dt)
         object_positions = _object_positions(objects, positions)
         recordings = _recordings(positions, stamps, object_positions)
-        threshold, demos = _preprocess(recordings, self.config)
+        prepared = _prepare(recordings, self.config)
+        demos = prepared.demos
         ell = length_scale(demos) if self.length_scale is None else self.length_scale
-        primitive = replace(self.config.primitive, length_scale=ell)
+        primitive = replace(
+            self.config.primitive.time_scaled(prepared.time_scale), length_scale=ell
+        )
         rng = np.random.default_rng(self.seed)
         n_val = max(1, round(self.config.validation_fraction * len(demos)))
         held = set(rng.choice(len(demos), n_val, replace=False).tolist())
@@ -339,8 +354,12 @@ class ClosedLoopPrimitive:
         self.fitted = FittedPrimitive(
             model=model,
             primitive=primitive,
-            onset_speed=threshold,
-            online_onset_speed=online_onset_speed(recordings, threshold, self.config.smoothing),
+            smoothing=prepared.smoothing,
+            time_scale=prepared.time_scale,
+            onset_speed=prepared.threshold,
+            online_onset_speed=online_onset_speed(
+                recordings, prepared.threshold, prepared.smoothing
+            ),
             dims=positions[0].shape[1],
         )
         return self
@@ -357,8 +376,15 @@ class ClosedLoopPrimitive:
 
     @property
     def primitive(self) -> PrimitiveConfig:
-        """The dynamics (K, D, p0–p2, dt) with the fitted length scale ℓ."""
+        """The dynamics (K, D, p0–p2 scaled to the data's time scale, dt) with the
+        fitted length scale ℓ."""
         return self._learned().primitive
+
+    @property
+    def time_scale(self) -> float:
+        """s: the demonstrations' median duration / 1 s, by which the dynamics' and the
+        smoothing's time constants (written for a 1-s reach) are scaled."""
+        return self._learned().time_scale
 
     @property
     def dims(self) -> int:
@@ -517,10 +543,11 @@ def fit_actions(
     config: TrainingConfig | None = None,
     seed: int = 0,
 ) -> dict[str, ClosedLoopPrimitive]:
-    """Fit one primitive per action with a shared length scale, ready for a :class:`Recognizer`.
+    """Fit one primitive per action with shared scales, ready for a :class:`Recognizer`.
 
-    ℓ is the median onset-to-goal distance over every action's demonstrations,
-    as :func:`clp.learning.train_model_set` measures it.
+    The length scale ℓ (the median onset-to-goal distance) and the time scale
+    (the median movement duration) are measured over every action's
+    demonstrations together, as :func:`clp.learning.train_model_set` does.
 
     Parameters
     ----------
@@ -533,7 +560,8 @@ def fit_actions(
         Action name → the acted object's position (m) per demonstration, shape
         (n_demonstrations, d) or (d,); actions left out have goal offset 0.
     config : TrainingConfig, optional
-        The same for every action; the paper's by default.
+        The same for every action (its ``time_scale``, if None, is replaced by
+        the shared one); the paper's by default.
     seed : int
         Action i is fitted with seed ``seed + 1000 (i + 1)``, as in
         :func:`clp.learning.train_model_set`.
@@ -556,16 +584,19 @@ def fit_actions(
     missing = set(demonstrations) - set(per_action)
     if missing:
         raise ValueError(f"no times given for actions {sorted(missing)}")
-    every: list[Demonstration] = []
+    every: list[Recording] = []
     for action, trajectories in demonstrations.items():
         try:
             positions = _positions(trajectories)
             stamps = _time_stamps(per_action[action], positions, config.primitive.dt)
-            _, demos = _preprocess(_recordings(positions, stamps, None), config)
+            recordings = _recordings(positions, stamps, None)
+            _prepare(recordings, config)
         except ValueError as exc:
             raise ValueError(f"action {action!r}: {exc}") from None
-        every.extend(demos)
-    ell = length_scale(every)
+        every.extend(recordings)
+    shared = prepare(every, config)
+    ell = length_scale(shared.demos)
+    config = replace(config, time_scale=shared.time_scale)
     fitted = {}
     for i, (action, trajectories) in enumerate(demonstrations.items()):
         primitive = ClosedLoopPrimitive(config, length_scale=ell, seed=seed + 1000 * (i + 1))
@@ -588,7 +619,7 @@ def assemble_model_set(
     ----------
     primitives : mapping of str to ClosedLoopPrimitive
         Action name → fitted primitive; all with the same dimensions, training
-        configuration and length scale (see :func:`fit_actions`).
+        configuration, length scale and time scale (see :func:`fit_actions`).
     objects : sequence of str
         Object names the model set lists (the recognizer takes positions).
 
@@ -607,13 +638,16 @@ def assemble_model_set(
         other = learned[name]
         if other.dims != ref.dims:
             raise ValueError(f"{name!r} has {other.dims} dimensions, {first!r} has {ref.dims}")
-        if primitives[name].config != primitives[first].config:
+        if _modulo_time_scale(primitives[name].config) != _modulo_time_scale(
+            primitives[first].config
+        ):
             raise ValueError(f"{name!r} and {first!r} were fitted with different TrainingConfigs")
-        if other.primitive != ref.primitive:
+        if other.primitive != ref.primitive or other.smoothing != ref.smoothing:
             raise ValueError(
-                f"{name!r} has length scale {other.primitive.length_scale:.4g} m and {first!r} "
-                f"{ref.primitive.length_scale:.4g} m: fit them with fit_actions() or one "
-                "ClosedLoopPrimitive(length_scale=...)"
+                f"{name!r} has length scale {other.primitive.length_scale:.4g} m and time "
+                f"scale {other.time_scale:.4g}, {first!r} {ref.primitive.length_scale:.4g} m "
+                f"and {ref.time_scale:.4g}: fit them with fit_actions(), or with "
+                "ClosedLoopPrimitive(TrainingConfig(time_scale=...), length_scale=...)"
             )
     return ModelSet(
         actions=tuple(names),
@@ -621,11 +655,16 @@ def assemble_model_set(
         dims=ref.dims,
         models={name: replace(p.model, name=name) for name, p in learned.items()},
         primitive=ref.primitive,
-        smoothing=primitives[first].config.smoothing,
+        smoothing=ref.smoothing,
         onset_speed=max(p.onset_speed for p in learned.values()),
         training=primitives[first].config,
         online_onset_speed=max(p.online_onset_speed for p in learned.values()),
+        time_scale=ref.time_scale,
     )
+
+
+def _modulo_time_scale(config: TrainingConfig) -> TrainingConfig:
+    return replace(config, time_scale=None)
 
 
 class Recognizer:

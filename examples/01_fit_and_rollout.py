@@ -10,10 +10,10 @@ prints the learned length scale, how high the rollout lifts the hand (the
 demonstrations' arc), its closest approach to the goal and its end error
 after 2 s: the demonstrations end where their speed falls below the onset
 speed, still braking, so the forcing term learned there holds a hand at rest
-a few centimetres short of g until the weighting factor w_f (10-s time
-constant at rest) removes it. ``--plot`` draws the demonstrations and the
-rollout with matplotlib (``pip install clp-game[report]``), on screen or into
-the PNG file named after it.
+a few centimetres short of g until the weighting factor w_f removes it
+(slowly: its time constant at rest is about 10 s). ``--plot`` draws the
+demonstrations and the rollout with matplotlib (``pip install
+clp-game[report]``), on screen or into the PNG file named after it.
 """
 
 from __future__ import annotations

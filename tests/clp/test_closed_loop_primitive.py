@@ -141,6 +141,33 @@ def test_the_generator_driven_by_its_own_states_is_the_rollout(one_shape):
 # ------------------------------------------------------------------ learning
 
 
+@pytest.fixture(scope="module")
+def four_reaches() -> list[np.ndarray]:
+    rng = np.random.default_rng(4)
+    return [
+        reach(rng.normal([0.45, 0, 0.1], 0.03), [0.1, 0.2, 0.0], SWINGS["over"], duration)[1]
+        for duration in rng.uniform(0.9, 1.2, 4)
+    ]
+
+
+def test_the_same_demonstrations_in_millimetres_give_the_rollout_in_millimetres(four_reaches):
+    metres = ClosedLoopPrimitive().fit(four_reaches, times=DT)
+    millimetres = ClosedLoopPrimitive().fit([1000 * x for x in four_reaches], times=DT)
+    assert_close(millimetres.primitive.length_scale, 1000 * metres.primitive.length_scale)
+    x0, g = np.array([0.43, 0.02, 0.11]), np.array([0.1, 0.2, 0.0])
+    expected = metres.rollout(x0, g, duration=1.2)
+    assert_close(millimetres.rollout(1000 * x0, 1000 * g, duration=1.2) / 1000, expected)
+
+
+def test_demonstrations_twice_as_slow_give_a_rollout_twice_as_slow(four_reaches):
+    normal = ClosedLoopPrimitive().fit(four_reaches, times=DT)
+    slow = ClosedLoopPrimitive().fit(four_reaches, times=2 * DT)
+    assert abs(slow.time_scale - 2 * normal.time_scale) < 0.05 * normal.time_scale
+    x0, g = np.array([0.43, 0.02, 0.11]), np.array([0.1, 0.2, 0.0])
+    x = normal.rollout(x0, g, duration=1.2)
+    assert_close(slow.rollout(x0, g, duration=2.4)[::2], x, atol=0.003)  # dt stays 0.01 s
+
+
 def test_time_stamps_per_demonstration_equal_one_sampling_interval():
     copies = [ONE_REACH, ONE_REACH[5:] + 0.1]
     by_interval = ClosedLoopPrimitive().fit(copies, times=DT)
@@ -163,10 +190,12 @@ def test_goal_offset_is_the_mean_end_point_relative_to_the_objects():
     assert_close(model.goal_for([1.0, 2.0, 3.0]), np.array([1.0, 2.0, 3.0]) + model.goal_offset)
 
 
-def test_fit_actions_gives_every_action_one_length_scale(two_actions):
-    scales = {p.primitive.length_scale for p in two_actions.values()}
+def test_fit_actions_gives_every_action_one_length_scale_and_one_time_scale(two_actions):
+    scales = {(p.primitive.length_scale, p.time_scale) for p in two_actions.values()}
     assert len(scales) == 1
-    assert 0.3 < scales.pop() < 0.5  # reaches of ~0.4 m
+    length, time = scales.pop()
+    assert 0.3 < length < 0.5  # reaches of ~0.4 m
+    assert 0.7 < time < 1.2  # lasting 0.9–1.2 s, cut where the speed is 5 % of its peak
 
 
 # ------------------------------------------------------------------ recognition
@@ -202,9 +231,9 @@ def test_a_model_set_of_primitives_has_their_forcing_and_goals(two_actions):
     assert_close(recognizer.goals(), np.array(goals), atol=0.0)
 
 
-def test_primitives_with_different_length_scales_are_refused(two_actions):
-    own = ClosedLoopPrimitive(length_scale=0.2).fit([ONE_REACH, ONE_REACH + 0.1], times=DT)
-    with pytest.raises(ValueError, match=r"length scale .* fit_actions"):
+def test_primitives_fitted_apart_are_refused_for_their_different_scales(two_actions):
+    own = ClosedLoopPrimitive().fit([ONE_REACH, ONE_REACH + 0.1], times=DT)
+    with pytest.raises(ValueError, match=r"length scale .* time scale .* fit_actions\(\)"):
         Recognizer({"over": two_actions["over"], "own": own}, OBJECTS)
 
 
