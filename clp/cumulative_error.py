@@ -137,8 +137,9 @@ def _accumulate(
                     ve = moving * alpha * (p1 - p0) / dt - v_obs[a, j]
                     vq += ve * ve
                 running[i, q] += w * (np.sqrt(sq) / ell + cv * np.sqrt(vq) * relative)
-                if running[i, q] < best:
-                    best = running[i, q]
+                r = running[i, q]
+                if r < best or np.isnan(r):  # NaN propagates, as np.min does
+                    best = r
             out[a, i] = best
     return out
 

@@ -124,6 +124,9 @@ class Trace:
         """(hypothesis index, decision time) for threshold Υ, or (None, None)."""
         if self.errors.shape[0] == 0:
             return None, None
+        if self.errors.shape[1] < 2:  # as clp.recognition.decide: decided once started
+            started = np.flatnonzero(self.errors[:, 0] != 0)
+            return (0, float(self.t[started[0]])) if started.size else (None, None)
         srt = np.sort(self.errors, axis=1)
         margin = srt[:, 1] - srt[:, 0]
         hits = np.flatnonzero(margin > np.log(threshold))

@@ -102,7 +102,7 @@ class RecognitionConfig:
         if self.weighting not in WEIGHTINGS:
             raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
         low, high = self.tempo_range
-        if not 0 < low <= high:
+        if not (0 < low <= high < np.inf):
             raise ValueError(f"tempo_range must be 0 < low <= high, got {self.tempo_range}")
         if self.tempo_count < 1 or (self.tempo_count > 1 and low == high):
             raise ValueError(
@@ -110,9 +110,9 @@ class RecognitionConfig:
             )
         for name in ("error_time_constant", "error_path_constant"):
             value = getattr(self, name)
-            if value is not None and not value > 0:
-                raise ValueError(f"{name} must be > 0, got {value}")
-        if self.velocity_weight is not None and not self.velocity_weight >= 0:
+            if value is not None and not 0 < value < np.inf:
+                raise ValueError(f"{name} must be > 0 and finite, got {value}")
+        if self.velocity_weight is not None and not 0 <= self.velocity_weight < np.inf:
             raise ValueError(f"velocity_weight must be >= 0, got {self.velocity_weight}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
@@ -368,7 +368,10 @@ class OnlineRecognizer:
         if self._t_onset is None:
             return np.empty((0, len(self.hypotheses), self._dims))
         dt = self.model_set.primitive.dt
-        k = np.arange(int(np.floor(self._t_shown / dt + 1e-9)) + 1)
+        n = int(np.floor(self._t_shown / dt + 1e-9)) + 1
+        if len(self._tempos) == 1 and self._tempos[0] == 1.0:  # the paper's: no resampling
+            return self._rollout[: min(n, self._n_rollout)].copy()
+        k = np.arange(n)
         last = self._n_rollout - 1
         kf = np.minimum(k[:, None] * self.tempos[None, :], last)
         k0 = np.floor(kf).astype(int)
@@ -378,10 +381,14 @@ class OnlineRecognizer:
         p0, p1 = self._rollout[k0, cols], self._rollout[k1, cols]
         return p0 + frac * (p1 - p0)
 
-    def simulate_until(self, t: float) -> Array:
-        """Extend the mental simulation to cover time t and return it (see ``rollouts``)."""
+    def simulate_to(self, t: float) -> None:
+        """Extend the mental simulation to cover time t (at every tempo)."""
         if self._t_onset is not None:
             self._cover(t)
+
+    def simulate_until(self, t: float) -> Array:
+        """Extend the mental simulation to cover time t and return it (see ``rollouts``)."""
+        self.simulate_to(t)
         return self.rollouts
 
     def feed(self, t: float, x: Array | None) -> RecognitionStep:
@@ -452,7 +459,11 @@ class OnlineRecognizer:
             filled[rows] = True
             carry = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
             errors[carry >= 0] = errors[carry[carry >= 0]]
-            hit = _first_decision(running, rows, idx[j], np.log(self.config.threshold))
+            # The rule is tested where feeding one by one tests it: once per row (the
+            # replayed samples only at the onset row, with all of them added).
+            tested = np.flatnonzero(last_of_row)
+            hit = _first_decision(running[tested], np.log(self.config.threshold))
+            hit = int(tested[hit]) if hit >= 0 else -1
             if hit >= 0:
                 best = decide(running[hit], self.config.threshold)
                 assert best is not None
@@ -465,6 +476,12 @@ class OnlineRecognizer:
                     float(t[decided_at]),
                     recognition_signals(running[hit]),
                 )
+                if stop_at_decision:  # the tempos and simulations as they were then
+                    self._running[:] = 0.0
+                    self._t_shown = 0.0
+                    self._cover(float(t[decided_at]))
+                    upto = acc[: hit + 1]
+                    self._add(ts[upto], xh[upto], vh[upto], weights[upto])
         end = decided_at + 1 if (stop_at_decision and self.decision is not None) else n
         self._t_prev = float(ts[-1]) if len(ts) else None
         self.errors = errors[end - 1].copy() if end else self.errors
@@ -563,9 +580,7 @@ class OnlineRecognizer:
             self._n_rollout += n_steps
 
 
-def _first_decision(
-    running: Array, rows: NDArray[np.int64], onset_row: int, log_threshold: float
-) -> int:
+def _first_decision(running: Array, log_threshold: float) -> int:
     """The first accumulated sample at which the two smallest errors differ by more than
     log Υ (a single hypothesis: the first sample), or -1."""
     if running.shape[1] < 2:

@@ -462,7 +462,7 @@ class Game:
             t + cfg.lookahead_s, max(self._sim_until, t) + cfg.lookahead_steps_per_tick * dt
         )
         if target > self._sim_until:
-            self.recognizer.simulate_until(target)
+            self.recognizer.simulate_to(target)
             self._sim_until = target
 
     def _track_stillness(self) -> None:
@@ -500,7 +500,9 @@ class Game:
                 "object": d.object,
                 "label": d.label,
                 "fraction": self._decision_fraction,
-                "late": is_late(self._decision_fraction),
+                "late": None
+                if self._decision_fraction is None
+                else is_late(self._decision_fraction),
                 "signals": d.signals.tolist(),
             },
             self._phase_event(),

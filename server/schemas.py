@@ -232,9 +232,10 @@ class DecisionOut(BaseModel):
     fraction: float | None = Field(
         description="(t − onset) / (end − onset) of the movement (speed rule), or null."
     )
-    late: bool = Field(
+    late: bool | None = Field(
         description="Decided after the movement's end (fraction > 1): not a success under "
-        "the paper's protocol, where the observation ends with the movement."
+        "the paper's protocol, where the observation ends with the movement; null while "
+        "the movement's end is not known."
     )
 
 

@@ -548,7 +548,7 @@ class Session:
                 "label": decision.label,
                 "t": decision.t,
                 "fraction": g.decision_fraction,
-                "late": is_late(g.decision_fraction),
+                "late": None if g.decision_fraction is None else is_late(g.decision_fraction),
             }
         elif last is not None and last.decision is not None:
             action, obj = last.decision[:-1].split("(")

@@ -78,7 +78,7 @@ def recognition_response(
             "label": d.label,
             "t": d.t,
             "fraction": fraction,
-            "late": is_late(fraction),
+            "late": None if fraction is None else is_late(fraction),
         }
     rollouts = None
     if include_rollouts and result.onset_time is not None:

@@ -68,7 +68,8 @@ def cmd_play(args: argparse.Namespace) -> int:
         mean = out["mean_decision_fraction"]
         when = "" if mean is None else f", decided at {100 * mean:.0f} % of the movement on average"
         print(
-            f"{out['n']} played: {out['right']} right, {out['wrong']} wrong, "
-            f"{out['undecided']} undecided — success rate {out['success_rate']:.3f}{when}"
+            f"{out['n']} played: {out['right']} right, {out['wrong']} wrong, {out['late']} late "
+            f"(after the reach), {out['undecided']} undecided — success rate "
+            f"{out['success_rate']:.3f}{when}"
         )
     return 0

@@ -379,8 +379,22 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     )
     d = result.decision
     decision = None
+    fraction = None
     if d is not None:
-        decision = {"action": d.action, "object": d.object, "label": d.label, "t": d.t}
+        from clp.evaluation import decision_fraction, is_late, movement_bounds
+
+        try:
+            fraction = decision_fraction(d.t, *movement_bounds(rec.t, rec.wrist, model_set))
+        except ValueError:  # the hand never moved by the speed rule
+            fraction = None
+        decision = {
+            "action": d.action,
+            "object": d.object,
+            "label": d.label,
+            "t": d.t,
+            "fraction": fraction,
+            "late": None if fraction is None else is_late(fraction),
+        }
     if args.json:
         out = {
             "recording": args.recording,
@@ -400,7 +414,11 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     if d is None:
         print("decision: none (undecided)")
     else:
-        print(f"decision: {d.label} at t = {d.t:.2f} s (onset {result.onset_time:.2f} s)")
+        when = "" if fraction is None else f", {100 * fraction:.0f} % into the movement"
+        late = " — late: after the movement's end" if fraction is not None and fraction > 1 else ""
+        print(
+            f"decision: {d.label} at t = {d.t:.2f} s (onset {result.onset_time:.2f} s{when}){late}"
+        )
     return 0
 
 

@@ -86,3 +86,15 @@ def test_the_default_recognizer_keeps_its_decisions_at_other_speeds(small_model_
         )
         assert same >= 0.85 * len(recs)
         assert abs(other.success_rate - base.success_rate) <= 0.1
+
+
+def test_a_simulation_gone_nan_is_nan_in_both_forms():
+    roll, steps, x, v, w = _case(3)
+    roll[30:, 0] = np.nan
+    tempos = tempo_bank(0.5, 2.0, 3)
+    args = (roll, steps, tempos, x, v, w, 0.01, 0.5, 0.05, 0.3, True)
+    a = accumulate(*args, np.zeros((3, 3)))
+    b = accumulate_reference(*args, np.zeros((3, 3)))
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+    assert np.isnan(a[-1, 0]) and np.isfinite(a[-1, 1:]).all()
+    assert_close(a[np.isfinite(a)], b[np.isfinite(b)], atol=1e-12)

@@ -250,3 +250,45 @@ def test_decisions_do_not_depend_on_the_time_unit(small_dataset, small_training_
             a is not None and b is not None and a.label == b.label and abs(b.t - 2 * a.t) < 0.1
         )
     assert agree >= 0.85 * len(tests)
+
+
+@pytest.mark.parametrize("threshold", [1.05, 1.5, 4.0])
+def test_batch_and_fed_decisions_agree_at_any_threshold(small_dataset, small_model_set, threshold):
+    """The rule is tested once per row in both paths (replayed onset samples included)."""
+    ms = small_model_set
+    config = RecognitionConfig(threshold=threshold, error_path_constant=0.0005)
+    for rec in small_dataset.test()[::3]:
+        objs = objects_of(rec, ms)
+        batch = recognize(ms, rec.t, rec.wrist, objs, config)
+        online = OnlineRecognizer(ms, objs, config)
+        for t, x in zip(rec.t, rec.wrist, strict=True):
+            online.feed(t, x)
+        assert (batch.decision is None) == (online.decision is None)
+        if batch.decision is not None:
+            assert (batch.decision.label, batch.decision.t) == (
+                online.decision.label,
+                online.decision.t,
+            )
+
+
+def test_stopping_at_the_decision_reports_what_was_known_then(small_dataset, small_model_set):
+    ms = small_model_set
+    rec = small_dataset.test()[0]
+    objs = objects_of(rec, ms)
+    stopped = recognize(ms, rec.t, rec.wrist, objs, stop_at_decision=True)
+    assert stopped.decision is not None
+    online = OnlineRecognizer(ms, objs)
+    for t, x in zip(rec.t, rec.wrist, strict=True):
+        online.feed(t, x)
+        if online.decision is not None:
+            break
+    assert stopped.t[-1] == online.decision.t
+    assert_close(stopped.tempos, online.tempos)
+    assert_close(stopped.rollouts, online.rollouts)
+
+
+def test_infinite_settings_are_refused():
+    with pytest.raises(ValueError, match="tempo_range"):
+        RecognitionConfig(tempo_range=(0.25, np.inf))
+    with pytest.raises(ValueError, match="error_path_constant must be > 0 and finite"):
+        RecognitionConfig(error_path_constant=np.inf)
