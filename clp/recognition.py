@@ -144,11 +144,11 @@ DEFAULT_ERROR_TIME_CONSTANT = 0.002
 value ``clp tune`` chose on paper-protocol's training split for the paper's
 recognizer (docs/results.md, with its history)."""
 
-DEFAULT_ERROR_PATH_CONSTANT = 0.004
+DEFAULT_ERROR_PATH_CONSTANT = 0.002
 """κ for a model set that carries no tuned value (``path`` weighting); see
 :data:`DEFAULT_ERROR_TIME_CONSTANT`."""
 
-DEFAULT_VELOCITY_WEIGHT = 0.3
+DEFAULT_VELOCITY_WEIGHT = 0.15
 """c for a model set that carries no tuned value (``path`` weighting); see
 :data:`DEFAULT_ERROR_TIME_CONSTANT`."""
 
