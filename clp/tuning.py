@@ -12,8 +12,11 @@ They are chosen here by a written procedure that reads only training recordings:
    starts its models never saw, as the test split has (§III.B: the test
    starts are new points of the same workspace). Data without repeated
    starts gives one group per recording: plain k-fold.
-2. The groups are dealt into ``folds`` folds in a seeded random order. For
-   each fold a model set is learned from the other folds
+2. The groups are dealt into ``folds`` folds in a seeded random order (if that
+   would leave an action with fewer than two training recordings in some
+   fold — starts that go with the action, as in LASA where each shape starts
+   in its own place — each action's recordings are dealt into the folds
+   instead). For each fold a model set is learned from the other folds
    (:func:`clp.learning.train_model_set`, the same training configuration),
    and every held-out recording is recognized under the paper's protocol
    (observation cut at the movement's end, §IV.B), plain and under the
@@ -157,6 +160,10 @@ class TuningResult:
     """Training recordings used (each held out once)."""
     n_groups: int
     """Start-position groups found."""
+    folds_by: str = "start positions"
+    """``start positions`` (whole groups held out), or ``recordings`` when that would
+    leave an action without training recordings in some fold (each action's
+    recordings dealt into the folds)."""
     recordings: tuple[str, ...] = field(repr=False, default=())
     """Names of the recordings read (all from the training split)."""
 
@@ -168,6 +175,7 @@ class TuningResult:
             "split": "train",
             "folds": cfg.folds,
             "groups": self.n_groups,
+            "folds_by": self.folds_by,
             "n_recordings": self.n_recordings,
             "threshold": cfg.threshold,
             "max_decision_fraction": cfg.max_decision_fraction,
@@ -200,6 +208,27 @@ def assign_folds(groups: NDArray[np.int64], folds: int, seed: int) -> NDArray[np
     fold_of_group = np.empty(n_groups, dtype=np.int64)
     fold_of_group[order] = np.arange(n_groups) % folds
     return fold_of_group[groups]
+
+
+def stratified_folds(actions: Sequence[str | None], folds: int, seed: int) -> NDArray[np.int64]:
+    """Fold of each recording: each action's recordings dealt round-robin in a seeded order."""
+    rng = np.random.default_rng(seed)
+    fold = np.empty(len(actions), dtype=np.int64)
+    for action in dict.fromkeys(actions):
+        mine = np.flatnonzero([a == action for a in actions])
+        fold[rng.permutation(mine)] = np.arange(len(mine)) % folds
+    return fold
+
+
+def _every_action_trains(
+    actions: Sequence[str | None], fold: NDArray[np.int64], folds: int
+) -> bool:
+    """Each fold leaves every action at least two training recordings."""
+    for k in range(folds):
+        inside = [a for a, f in zip(actions, fold, strict=True) if f != k]
+        if any(inside.count(a) < 2 for a in set(actions)):
+            return False
+    return True
 
 
 def scaled(trace: Trace, factor: float) -> Trace:
@@ -243,7 +272,16 @@ def tune(
     prepared = prepare(recordings, training)
     groups = start_groups(recordings, config.start_link * length_scale(prepared.demos))
     windows = [w * prepared.time_scale for w in config.causal_windows_s]
-    fold = assign_folds(groups, config.folds, config.seed)
+    actions = [r.action for r in recordings]
+    split_by = "start positions"
+    try:
+        fold = assign_folds(groups, config.folds, config.seed)
+    except ValueError:
+        fold = None
+    if fold is None or not _every_action_trains(actions, fold, config.folds):
+        # Starts that go with the action (one start per shape, say) would hold whole
+        # actions out: deal each action's recordings into the folds instead.
+        fold, split_by = stratified_folds(actions, config.folds, config.seed), "recordings"
     labels = hypothesis_labels(dataset.actions, dataset.objects)
     references = _references(config)
     conditions = list(config.conditions)
@@ -297,6 +335,7 @@ def tune(
         config=config,
         n_recordings=len(recordings),
         n_groups=int(groups.max()) + 1,
+        folds_by=split_by,
         recordings=tuple(r.name for r in recordings),
     )
 

@@ -118,3 +118,18 @@ def test_lasa_config_refuses_bad_folds():
         LasaConfig(folds=(7,))
     with pytest.raises(ValueError, match="stride"):
         LasaConfig(stride=0)
+
+
+def test_the_plain_split_tests_the_chosen_demonstrations(tmp_path, two_shapes):
+    from clp.lasa import split_dataset
+    from server.cli import main
+
+    ds = split_dataset(two_shapes, (5, 6))
+    assert len(ds.train()) == 10 and len(ds.test()) == 4
+    assert {r.name for r in ds.test()} == {
+        f"test/{s}_{k}" for s in ("Angle", "Multi_Models_1") for k in (5, 6)
+    }
+    assert main(["lasa-export", str(tmp_path / "lasa"), "--test", "0"]) == 0
+    exported = read_dataset(tmp_path / "lasa")
+    assert len(exported.test()) == 30 and len(exported.train()) == 180
+    assert main(["lasa-export", str(tmp_path / "bad"), "--test", "7"]) == 1

@@ -178,3 +178,15 @@ def test_clp_train_flags_override_the_defaults(folder, tmp_path, capsys):
     assert error_scale(RecognitionConfig(), back) == (0.003, 0.0)
     assert main([*args, "--error-path-constant", "0"]) == 1
     assert "error_path_constant must be > 0, got 0.0" in capsys.readouterr().err
+
+
+def test_folds_fall_back_to_each_actions_recordings_when_starts_go_with_the_action():
+    from clp.tuning import _every_action_trains, stratified_folds
+
+    actions = ["A"] * 5 + ["B"] * 5
+    groups = np.array([0] * 5 + [1] * 5)  # every A starts in one place, every B in another
+    assert not _every_action_trains(actions, assign_folds(groups, 2, seed=0), 2)
+    fold = stratified_folds(actions, 3, seed=0)
+    assert _every_action_trains(actions, fold, 3)
+    for a in ("A", "B"):
+        assert sorted(np.bincount(fold[[x == a for x in actions]])) == [1, 2, 2]
