@@ -68,8 +68,10 @@ class TrainingConfig:
     w_gen: float = 0.1
     """LWPR's activation below which a new receptive field is created (default)."""
     sample_stride: int = 2
-    """Use every n-th sample of a demonstration: consecutive 100-Hz samples are
-    nearly identical inputs, so this halves training time at no loss."""
+    """Use every n-th sample of a 1-s reach recorded at 100 Hz: consecutive
+    samples are nearly identical inputs, so this halves training time at no
+    loss. For other rates and time scales the stride keeps the same samples per
+    movement (:func:`effective_stride`)."""
     max_epochs: int = 100
     """The paper's maximum number of epochs."""
     patience: int = 10
@@ -445,6 +447,14 @@ def lwpr_forcing(model: LWPR, config: TrainingConfig) -> Forcing:
     return forcing
 
 
+def effective_stride(demos: Sequence[Demonstration], config: TrainingConfig) -> int:
+    """The stride that takes as many samples per movement as ``sample_stride`` does on a
+    1-s reach at 100 Hz: it grows with the sampling rate and the time scale."""
+    dt = float(np.median([np.median(np.diff(d.t)) for d in demos if len(d.t) > 1]))
+    scale = config.time_scale or 1.0
+    return max(1, round(config.sample_stride * 0.01 * scale / dt))
+
+
 def _train_action(
     action: str,
     train: Sequence[Demonstration],
@@ -455,7 +465,8 @@ def _train_action(
     progress: Progress | None = None,
 ) -> ActionModel:
     z, f = training_samples(train, primitive)
-    z, f = z[:: config.sample_stride], f[:: config.sample_stride]
+    stride = effective_stride(train, config)
+    z, f = z[::stride], f[::stride]
     z_val, f_val = training_samples(val, primitive)
     hook = None if progress is None else (lambda e, s: progress(action, e, s))
     model, epochs, score = fit_forcing(z, f, z_val, f_val, config, seed, hook)
@@ -538,6 +549,7 @@ def train_model_set(
         config.primitive.time_scaled(prepared.time_scale), length_scale=length_scale(demos)
     )
     rng = np.random.default_rng(seed)
+    scaled = replace(config, time_scale=prepared.time_scale)  # for the stride
     jobs = []
     for i, action in enumerate(dataset.actions):
         mine = [d for d in demos if d.action == action]
@@ -547,7 +559,7 @@ def train_model_set(
         held = set(rng.choice(len(mine), n_val, replace=False).tolist())
         train = [d for j, d in enumerate(mine) if j not in held]
         val = [d for j, d in enumerate(mine) if j in held]
-        jobs.append((action, train, val, primitive, config, seed + 1000 * (i + 1)))
+        jobs.append((action, train, val, primitive, scaled, seed + 1000 * (i + 1)))
     if workers > 1:
         ctx = multiprocessing.get_context("fork")
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:

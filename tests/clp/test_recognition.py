@@ -292,3 +292,39 @@ def test_infinite_settings_are_refused():
         RecognitionConfig(tempo_range=(0.25, np.inf))
     with pytest.raises(ValueError, match="error_path_constant must be > 0 and finite"):
         RecognitionConfig(error_path_constant=np.inf)
+
+
+def test_a_model_set_trained_at_twice_the_rate_decides_the_same(
+    small_dataset, small_training_config
+):
+    """Every recording resampled at 200 Hz (from 100 Hz): the same configuration learns a
+    model set that decides as the 100-Hz one does, within a tolerance: the small 6-epoch
+    models are far from converged, and the derivatives of the resampled data differ
+    slightly (26 of 32 agree when measured)."""
+    from dataclasses import replace
+
+    from clp.learning import train_model_set
+
+    def resampled(rec):
+        t2 = np.arange(rec.t[0], rec.t[-1] + 1e-9, 0.005)
+
+        def at(a):
+            return np.stack([np.interp(t2, rec.t, a[:, j]) for j in range(a.shape[1])], axis=1)
+
+        return replace(
+            rec, t=t2, wrist=at(rec.wrist), objects={o: at(p) for o, p in rec.objects.items()}
+        )
+
+    fast = replace(small_dataset, recordings=tuple(resampled(r) for r in small_dataset.recordings))
+    ms_1 = train_model_set(small_dataset, small_training_config)
+    ms_2 = train_model_set(fast, small_training_config)
+    assert ms_2.time_scale == pytest.approx(ms_1.time_scale, rel=0.02)
+    agree = 0
+    tests = small_dataset.test()
+    for rec, rec2 in zip(tests, fast.test(), strict=True):
+        a = recognize(ms_1, rec.t, rec.wrist, objects_of(rec, ms_1)).decision
+        b = recognize(ms_2, rec2.t, rec2.wrist, objects_of(rec2, ms_2)).decision
+        agree += (a is None and b is None) or (
+            a is not None and b is not None and a.label == b.label and abs(b.t - a.t) < 0.1
+        )
+    assert agree >= 0.75 * len(tests)
