@@ -163,7 +163,7 @@ def trace(
     result = recognize(model_set, t, x, objects, config)
     return Trace(
         name=rec.name,
-        true_label=f"{rec.action}({rec.object})",
+        true_label=rec.label,
         t=result.t,
         errors=result.errors,
         onset=onset,

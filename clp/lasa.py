@@ -38,7 +38,7 @@ from clp.learning import ModelSet, TrainingConfig, train_model_set
 from clp.preprocess import SmoothingConfig, smooth_derivatives
 from clp.primitive import PrimitiveConfig, rollout
 from clp.recognition import RecognitionConfig, hypothesis_labels
-from clp.recordings import Dataset, Recording
+from clp.recordings import Dataset, Recording, format_label
 from clp.sweeps import METHODS, Job, Recognizers, prefix_accuracy, run_jobs
 
 Array = NDArray[np.float64]
@@ -492,7 +492,11 @@ def run_benchmark(
             times[key] = times.get(key, 0.0) + v
         if progress is not None:
             progress(k, fold)
-    single = [labels.index(f"{s}({OBJECT})") for s in SINGLE_PATTERN if f"{s}({OBJECT})" in labels]
+    single = [
+        labels.index(format_label(s, OBJECT))
+        for s in SINGLE_PATTERN
+        if format_label(s, OBJECT) in labels
+    ]
     single_labels = [labels[i] for i in single]
     out: dict[str, Any] = {
         "config": {

@@ -47,6 +47,7 @@ from clp.learning import ModelSet
 from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, causal_fits
 from clp.primitive import PrimitiveState
+from clp.recordings import format_label
 
 Array = NDArray[np.float64]
 
@@ -189,7 +190,7 @@ class Hypothesis:
     @property
     def label(self) -> str:
         """The paper's notation, e.g. ``L(LO)``."""
-        return f"{self.action}({self.object})"
+        return format_label(self.action, self.object)
 
 
 @dataclass(frozen=True)
@@ -208,7 +209,7 @@ class Decision:
     @property
     def label(self) -> str:
         """E.g. ``L(LO)``."""
-        return f"{self.action}({self.object})"
+        return format_label(self.action, self.object)
 
 
 @dataclass(frozen=True)
@@ -686,4 +687,4 @@ def recognize(
 
 def hypothesis_labels(actions: Sequence[str], objects: Sequence[str]) -> list[str]:
     """Labels in the recognizer's order, e.g. ``["L(LO)", "L(RO)", ...]``."""
-    return [f"{a}({o})" for a in actions for o in objects]
+    return [format_label(a, o) for a in actions for o in objects]

@@ -79,6 +79,23 @@ def _check_marker_rows(name: str, a: Array, n: int, dims: int) -> None:
         raise ValueError(f"marker {name!r} has infinite values")
 
 
+def format_label(action: str, object: str) -> str:
+    """The paper's notation of a hypothesis, e.g. ``L(LO)``: parsed back by :func:`parse_label`."""
+    return f"{action}({object})"
+
+
+def parse_label(label: str) -> tuple[str, str]:
+    """(action, object) of a label written by :func:`format_label`.
+
+    Raises:
+        ValueError: if ``label`` is not ``ACTION(OBJECT)``.
+    """
+    action, sep, rest = label.partition("(")
+    if not (action and sep and rest.endswith(")") and len(rest) > 1 and "(" not in rest):
+        raise ValueError(f"not a hypothesis label ACTION(OBJECT): {label!r}")
+    return action, rest[:-1]
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class Recording:
     """One demonstration: the wrist and the object markers over time.
@@ -156,7 +173,7 @@ class Recording:
     @property
     def label(self) -> str:
         """The hypothesis this recording demonstrates, written ``R(LO)``."""
-        return f"{self.action}({self.object})"
+        return format_label(str(self.action), str(self.object))
 
     def object_position(self, name: str | None = None) -> Array:
         """Position of an object's marker, the nan-mean over the recording.

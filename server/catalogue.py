@@ -14,7 +14,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from clp.recordings import MANIFEST, Recording, parse_recording, read_recording
+from clp.recordings import MANIFEST, Recording, format_label, parse_recording, read_recording
 
 if TYPE_CHECKING:
     from server.uploads import UploadStore
@@ -52,7 +52,7 @@ class CatalogueEntry:
         """E.g. ``R(LO)``; None if unlabelled."""
         if self.action is None or self.object is None:
             return None
-        return f"{self.action}({self.object})"
+        return format_label(self.action, self.object)
 
     def read(self) -> Recording:
         """Read the CSV, labelled."""

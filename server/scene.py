@@ -38,7 +38,7 @@ import viser
 from numpy.typing import NDArray
 
 from clp.evaluation import Condition
-from clp.recordings import Recording
+from clp.recordings import Recording, parse_label
 from server.actors import DragActor
 from server.catalogue import UPLOADS, Catalogue, CatalogueEntry
 from server.game import Event, GameSnapshot
@@ -65,7 +65,7 @@ _CAMERA_LOOK_AT = (-0.12, 0.0, -0.02)
 
 def hypothesis_colour(label: str) -> tuple[int, int, int]:
     """Colour of a hypothesis ``A(OBJ)``: the action's hue, lighter for RO."""
-    action, obj = label[0], label[2:-1]
+    action, obj = parse_label(label)
     base = np.array(ACTION_COLOURS.get(action, (120, 120, 120)), dtype=float)
     if obj == "RO":
         base = base + 0.4 * (255 - base)

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from clp.evaluation import Condition, is_late
 from clp.learning import ModelSet
-from clp.recordings import Recording
+from clp.recordings import Recording, parse_label
 from server.actors import DragActor, IdleActor, ReplayActor
 from server.game import Event, Game, GameSnapshot, SimulationFault
 from server.robot.robot import Robot
@@ -551,7 +551,7 @@ class Session:
                 "late": None if g.decision_fraction is None else is_late(g.decision_fraction),
             }
         elif last is not None and last.decision is not None:
-            action, obj = last.decision[:-1].split("(")
+            action, obj = parse_label(last.decision)
             last_decision = {
                 "action": action,
                 "object": obj,

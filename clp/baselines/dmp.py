@@ -347,4 +347,4 @@ def dmp_trace(
         cumulative = np.cumsum(weights[:, None] * dist / scale, axis=0)
         stamped_from = int(obs.rows[max(first, detected)])
         errors = errors_from(len(t), obs.rows[first:], cumulative, stamped_from)
-    return Trace(rec.name, f"{rec.action}({rec.object})", t.copy(), errors, onset, end)
+    return Trace(rec.name, rec.label, t.copy(), errors, onset, end)

@@ -216,4 +216,4 @@ def dtw_trace(
                 prefix.x - goal, weights, dtw.templates[a], dtw.lengths[a], dtw.config.open_begin
             )
         errors = errors_from(len(t), prefix.rows, costs, int(prefix.rows[prefix.detected]))
-    return Trace(rec.name, f"{rec.action}({rec.object})", t.copy(), errors, onset, end)
+    return Trace(rec.name, rec.label, t.copy(), errors, onset, end)

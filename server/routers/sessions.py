@@ -31,6 +31,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Response, WebSocket, WebSocketDisconnect
 
 from clp.evaluation import Condition
+from clp.recognition import hypothesis_labels
 from server.routers.deps import AppState, State, get_ws_state, invalid
 from server.schemas import (
     MAX_COORDINATE,
@@ -216,7 +217,7 @@ def parse_message(msg: Any, limits: Limits | None = None) -> list[tuple[Any, ...
         if not (label is None or isinstance(label, str)):
             raise ValueError('"label" must be a string such as "R(LO)", or null')
         if label is not None and limits is not None:
-            known = [f"{a}({o})" for a in limits.actions for o in limits.objects]
+            known = hypothesis_labels(limits.actions, limits.objects)
             if label not in known:
                 raise ValueError(f"unknown label {label!r}; known: {known}")
         objects = msg.get("objects")

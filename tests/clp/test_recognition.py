@@ -328,3 +328,14 @@ def test_a_model_set_trained_at_twice_the_rate_decides_the_same(
             a is not None and b is not None and a.label == b.label and abs(b.t - a.t) < 0.1
         )
     assert agree >= 0.75 * len(tests)
+
+
+def test_labels_are_formatted_and_parsed_in_one_place():
+    from clp.recordings import format_label, parse_label
+
+    assert format_label("L", "LO") == "L(LO)"
+    for action, obj in (("L", "LO"), ("Multi_Models_1", "O"), ("reach", "cup 2")):
+        assert parse_label(format_label(action, obj)) == (action, obj)
+    for bad in ("L", "L(LO", "(LO)", "L()", "L(L(O))", "LLO)"):
+        with pytest.raises(ValueError, match="not a hypothesis label"):
+            parse_label(bad)
