@@ -31,13 +31,14 @@ import multiprocessing
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from clp.learning import ModelSet
 from clp.preprocess import movement_segment, smooth_velocity
-from clp.recognition import RecognitionConfig, hypothesis_labels, recognize
+from clp.recognition import Decision, RecognitionConfig, hypothesis_labels, recognize
 from clp.recordings import Recording
 
 Array = NDArray[np.float64]
@@ -263,6 +264,29 @@ def decision_fraction(t_decision: float, onset: float, end: float) -> float:
 def is_late(fraction: float | None) -> bool:
     """A decision at this fraction of the movement came after its end."""
     return fraction is not None and fraction > 1 + LATE_TOLERANCE
+
+
+def movement_fraction(t: Array, x: Array, model_set: ModelSet, t_decision: float) -> float | None:
+    """The decision fraction of a decision at ``t_decision`` in this observation's movement
+    (the speed rule on the whole observation), or None if the hand never moved."""
+    try:
+        onset, end = movement_bounds(t, x, model_set)
+    except ValueError:
+        return None
+    return decision_fraction(t_decision, onset, end)
+
+
+def decision_summary(decision: Decision, fraction: float | None) -> dict[str, Any]:
+    """A decision as JSON: its hypothesis, time, fraction of the movement and whether it
+    was late (null while the fraction is unknown)."""
+    return {
+        "action": decision.action,
+        "object": decision.object,
+        "label": decision.label,
+        "t": decision.t,
+        "fraction": fraction,
+        "late": None if fraction is None else is_late(fraction),
+    }
 
 
 def outcomes_from_traces(

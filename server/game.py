@@ -34,7 +34,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from clp.evaluation import decision_fraction, is_late, movement_bounds
+from clp.evaluation import (
+    decision_fraction,
+    decision_summary,
+    is_late,
+    movement_fraction,
+)
 from clp.learning import ModelSet
 from clp.recognition import Decision, OnlineRecognizer, RecognitionConfig
 from server.robot.controller import counter_action
@@ -495,14 +500,7 @@ class Game:
         events: list[Event] = [
             {
                 "type": "decision",
-                "t": d.t,
-                "action": d.action,
-                "object": d.object,
-                "label": d.label,
-                "fraction": self._decision_fraction,
-                "late": None
-                if self._decision_fraction is None
-                else is_late(self._decision_fraction),
+                **decision_summary(d, self._decision_fraction),
                 "signals": d.signals.tolist(),
             },
             self._phase_event(),
@@ -563,11 +561,7 @@ class Game:
             return self._decision_fraction
         t = np.asarray(self._times)
         x = np.stack([np.full(3, np.nan) if s is None else s for s in self._samples])
-        try:
-            onset, end = movement_bounds(t, x, self.model_set)
-        except ValueError:
-            return None
-        return decision_fraction(d.t, onset, end)
+        return movement_fraction(t, x, self.model_set, d.t)
 
     def _finish(self) -> list[Event]:
         truth, source = self._truth()

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from clp.evaluation import Condition, is_late
+from clp.evaluation import Condition, decision_summary
 from clp.learning import ModelSet
 from clp.recordings import Recording, parse_label
 from server.actors import DragActor, IdleActor, ReplayActor
@@ -542,14 +542,7 @@ class Session:
         last = g.cycles[-1] if g.cycles else None
         decision = g.decision
         if decision is not None:
-            last_decision: dict[str, Any] | None = {
-                "action": decision.action,
-                "object": decision.object,
-                "label": decision.label,
-                "t": decision.t,
-                "fraction": g.decision_fraction,
-                "late": None if g.decision_fraction is None else is_late(g.decision_fraction),
-            }
+            last_decision: dict[str, Any] | None = decision_summary(decision, g.decision_fraction)
         elif last is not None and last.decision is not None:
             action, obj = parse_label(last.decision)
             last_decision = {

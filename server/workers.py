@@ -38,7 +38,7 @@ import orjson
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
-from clp.evaluation import decision_fraction, is_late, movement_bounds
+from clp.evaluation import decision_fraction, decision_summary, movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, recognize
 from server.json_numbers import rounded
@@ -64,22 +64,13 @@ def recognition_response(
     result = recognize(model_set, t, wrist, objects, RecognitionConfig(threshold=threshold))
     try:
         movement: tuple[float, float] | None = movement_bounds(t, wrist, model_set)
-    except ValueError:
+    except ValueError:  # the hand never moved by the speed rule
         movement = None
     decision = None
     if result.decision is not None:
         d = result.decision
-        fraction = None
-        if movement is not None:
-            fraction = decision_fraction(d.t, *movement)
-        decision = {
-            "action": d.action,
-            "object": d.object,
-            "label": d.label,
-            "t": d.t,
-            "fraction": fraction,
-            "late": None if fraction is None else is_late(fraction),
-        }
+        fraction = None if movement is None else decision_fraction(d.t, *movement)
+        decision = decision_summary(d, fraction)
     rollouts = None
     if include_rollouts and result.onset_time is not None:
         rollouts = {

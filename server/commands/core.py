@@ -381,20 +381,10 @@ def cmd_recognize(args: argparse.Namespace) -> int:
     decision = None
     fraction = None
     if d is not None:
-        from clp.evaluation import decision_fraction, is_late, movement_bounds
+        from clp.evaluation import decision_summary, movement_fraction
 
-        try:
-            fraction = decision_fraction(d.t, *movement_bounds(rec.t, rec.wrist, model_set))
-        except ValueError:  # the hand never moved by the speed rule
-            fraction = None
-        decision = {
-            "action": d.action,
-            "object": d.object,
-            "label": d.label,
-            "t": d.t,
-            "fraction": fraction,
-            "late": None if fraction is None else is_late(fraction),
-        }
+        fraction = movement_fraction(rec.t, rec.wrist, model_set, d.t)
+        decision = decision_summary(d, fraction)
     if args.json:
         out = {
             "recording": args.recording,

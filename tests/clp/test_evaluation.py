@@ -92,3 +92,27 @@ def test_the_cut_keeps_the_movement_bounds(small_model_set, paper_test_recording
     t, _, (onset, end) = apply_condition(rec.t, rec.wrist, bounds, Condition())
     assert (onset, end) == bounds
     assert t[-1] <= end < rec.t[-1]
+
+
+def test_a_decision_summary_says_late_only_when_the_fraction_is_known():
+    from clp.evaluation import decision_summary
+    from clp.recognition import Decision
+
+    d = Decision(0, "L", "LO", 1.25, np.array([0.9, 0.1]))
+    assert decision_summary(d, 0.5) == {
+        "action": "L",
+        "object": "LO",
+        "label": "L(LO)",
+        "t": 1.25,
+        "fraction": 0.5,
+        "late": False,
+    }
+    assert decision_summary(d, 1.2)["late"] is True
+    assert decision_summary(d, None)["late"] is None
+
+
+def test_the_movement_fraction_of_a_hand_that_never_moved_is_unknown(small_model_set):
+    from clp.evaluation import movement_fraction
+
+    t = np.linspace(0.0, 2.0, 201)
+    assert movement_fraction(t, np.zeros((201, 3)), small_model_set, 1.0) is None
