@@ -312,6 +312,78 @@ class Reach:
     """Swing vector A·n (m), shape (3,): where the path bulges to."""
 
 
+@dataclass(frozen=True, eq=False)
+class ReachPath:
+    """The path γ(u) = x₀ + (g − x₀) u + A n φ(u) + w ψ(u) of one reach, u ∈ [0, 1]."""
+
+    start: Array
+    """x₀ (m), shape (3,)."""
+    goal: Array
+    """g (m), shape (3,)."""
+    swing: Array
+    """Swing vector A·n (m), shape (3,)."""
+    peak: float
+    """Where along the path (u) the swing is largest."""
+    wobble: Array
+    """Wobble vector w (m), shape (3,), orthogonal to the line."""
+    grid: Array
+    """Dense u grid, shape (2049,), for the arc length."""
+    arc: Array
+    """Arc length (m) at each ``grid`` point, shape (2049,)."""
+
+    @property
+    def length(self) -> float:
+        """Path length L (m)."""
+        return float(self.arc[-1])
+
+    def __call__(self, u: Array) -> Array:
+        """γ(u), shape (len(u), 3)."""
+        return (
+            self.start
+            + np.outer(u, self.goal - self.start)
+            + np.outer(swing_profile(u, self.peak), self.swing)
+            + np.outer(wobble_profile(u), self.wobble)
+        )
+
+    def at_arc_length(self, sigma: Array) -> Array:
+        """The point at arc length σ (m) from the start, shape (len(σ), 3)."""
+        return self(np.interp(sigma, self.arc, self.grid))
+
+
+def draw_path(
+    config: ProtocolConfig, rng: np.random.Generator, start: Array, goal: Array, action: str
+) -> ReachPath:
+    """Draw one reach's path: the swing toward ``action``'s side and the wobble.
+
+    Raises:
+        ValueError: if start and goal coincide.
+    """
+    x0 = np.asarray(start, dtype=float)
+    g = np.asarray(goal, dtype=float)
+    line = g - x0
+    distance = float(np.linalg.norm(line))
+    if distance < 1e-6:
+        raise ValueError("start and goal coincide")
+    along = line / distance
+
+    side = np.array(APPROACH_SIDES[action]) + rng.normal(0.0, config.swing_direction_spread, 3)
+    lateral = side - (side @ along) * along
+    ratio = np.clip(
+        rng.normal(config.swing_ratio, config.swing_ratio_spread), 0.0, 2.0 * config.swing_ratio
+    )
+    # The swing shrinks with the approach side's component orthogonal to the line:
+    # a side the hand already heads toward needs no detour.
+    swing = ratio * distance * lateral / np.linalg.norm(side)
+    peak = rng.uniform(*config.swing_peak)
+    wobble = rng.normal(0.0, config.wobble, 3)
+    wobble -= (wobble @ along) * along
+    grid = np.linspace(0.0, 1.0, 2049)
+    path = ReachPath(x0, g, swing, float(peak), wobble, grid, np.zeros_like(grid))
+    dense = path(grid)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
+    return dataclasses.replace(path, arc=arc)
+
+
 def reach_goal(
     config: ProtocolConfig, rng: np.random.Generator, action: str, object_centre: Array
 ) -> Array:
@@ -347,41 +419,12 @@ def synthesize_reach(
     """
     x0 = np.asarray(start, dtype=float)
     g = np.asarray(goal, dtype=float)
-    line = g - x0
-    distance = float(np.linalg.norm(line))
-    if distance < 1e-6:
-        raise ValueError("start and goal coincide")
-    along = line / distance
-
-    side = np.array(APPROACH_SIDES[action]) + rng.normal(0.0, config.swing_direction_spread, 3)
-    lateral = side - (side @ along) * along
-    ratio = np.clip(
-        rng.normal(config.swing_ratio, config.swing_ratio_spread), 0.0, 2.0 * config.swing_ratio
-    )
-    # The swing shrinks with the approach side's component orthogonal to the line:
-    # a side the hand already heads toward needs no detour.
-    swing = ratio * distance * lateral / np.linalg.norm(side)
-    peak = rng.uniform(*config.swing_peak)
-    wobble = rng.normal(0.0, config.wobble, 3)
-    wobble -= (wobble @ along) * along
+    path = draw_path(config, rng, x0, g, action)
     skew = rng.uniform(*config.speed_skew)
     rest_before = rng.uniform(*config.rest_before)
     rest_after = rng.uniform(*config.rest_after)
     jitter = rng.normal(0.0, config.duration_jitter)
-
-    def path(u: Array) -> Array:
-        return (
-            x0
-            + np.outer(u, line)
-            + np.outer(swing_profile(u, peak), swing)
-            + np.outer(wobble_profile(u), wobble)
-        )
-
-    grid = np.linspace(0.0, 1.0, 2049)
-    dense = path(grid)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(dense, axis=0), axis=1))])
-    length = float(arc[-1])
-    duration = (config.duration_base + config.duration_per_metre * length) * np.exp(jitter)
+    duration = (config.duration_base + config.duration_per_metre * path.length) * np.exp(jitter)
     duration = float(np.clip(duration, *config.duration_range))
 
     dt = 1.0 / config.rate_hz
@@ -389,8 +432,7 @@ def synthesize_reach(
     t = np.arange(n, dtype=np.float64) * dt
     phase = np.clip((t - rest_before) / duration, 0.0, 1.0)
     tau = phase + skew * phase * (1.0 - phase)
-    u = np.interp(length * minimum_jerk(tau), arc, grid)
-    position = path(u)
+    position = path.at_arc_length(path.length * minimum_jerk(tau))
     return Reach(
         t=t,
         position=position,
@@ -398,7 +440,7 @@ def synthesize_reach(
         goal=g,
         onset=float(rest_before),
         movement_duration=duration,
-        swing=swing,
+        swing=path.swing,
     )
 
 
@@ -494,6 +536,22 @@ def generate_recording(
         start = np.clip(nominal + rng.normal(0.0, config.start_jitter, 3), low, high)
     goal = reach_goal(config, rng, entry.action, centres[entry.object])
     reach = synthesize_reach(config, rng, start, goal, entry.action)
+    return observe_reach(config, rng, reach, entry.action, entry.object, entry.name), reach
+
+
+def observe_reach(
+    config: ProtocolConfig,
+    rng: np.random.Generator,
+    reach: Reach,
+    action: str,
+    object: str,
+    name: str,
+) -> Recording:
+    """What a tracker records of ``reach``: marker noise on the wrist and the objects, and gaps.
+
+    The objects sit at ``config.object_positions()``; the wrist's gaps are NaN rows.
+    """
+    centres = config.object_positions()
     n = reach.t.size
 
     def noise() -> Array:
@@ -501,16 +559,10 @@ def generate_recording(
 
     wrist = reach.position + noise()
     wrist[_dropout_mask(rng, config, reach)] = np.nan
-    objects = {name: centres[name] + noise() for name in OBJECTS}
-    rec = Recording(
-        t=reach.t,
-        wrist=wrist,
-        objects=objects,
-        action=entry.action,
-        object=entry.object,
-        name=entry.name,
+    objects = {o: centres[o] + noise() for o in OBJECTS}
+    return Recording(
+        t=reach.t, wrist=wrist, objects=objects, action=action, object=object, name=name
     )
-    return rec, reach
 
 
 def generate_dataset(
