@@ -1,7 +1,8 @@
 """``clp generate-recordings`` and ``clp import-c3d``: producing recordings.
 
-``clp generate-recordings OUT_DIR [--seed N] [--variant]`` writes the synthetic
-paper-protocol data set (``clp.synthetic``) to a folder; ``clp import-c3d``
+``clp generate-recordings OUT_DIR [--seed N] [--variant | --tempo | --actors]`` writes the
+synthetic paper-protocol data set (``clp.synthetic``), or the multi-actor one
+(``clp.synthetic_actors``), to a folder; ``clp import-c3d``
 converts the markers of a C3D file to one recording CSV (``clp.c3d_import``).
 The format is described in ``docs/recordings.md``.
 """
@@ -28,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=(
             "Generate the synthetic data set of the paper's protocol (§III-B): 4 actions × "
             "2 objects, 108 training recordings per action and 25 test recordings per "
-            "action–object pair. Deterministic for a seed."
+            "action–object pair (or, with --actors, the multi-actor set split by actor). "
+            "Deterministic for a seed."
         ),
     )
     gen.add_argument("out_dir", metavar="OUT_DIR", type=Path, help="destination folder")
@@ -44,6 +46,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="use ProtocolConfig.tempo(): the default reaches with ±30 %% tempo variation "
         "per recording",
+    )
+    preset.add_argument(
+        "--actors",
+        action="store_true",
+        help="use MultiActorConfig(): 8 simulated actors with their own styles, objects that "
+        "move per recording, split by actor (clp.synthetic_actors)",
     )
     gen.add_argument("--name", help="data-set name (default: the folder's name)")
     gen.set_defaults(func=generate_recordings)
@@ -92,14 +100,19 @@ def generate_recordings(args: argparse.Namespace) -> int:
     out: Path = args.out_dir
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a folder")
-    preset = "variant" if args.variant else "tempo" if args.tempo else "default"
-    config = {
-        "default": ProtocolConfig,
-        "variant": ProtocolConfig.variant,
-        "tempo": ProtocolConfig.tempo,
-    }[preset]()
+    preset = next((p for p in ("variant", "tempo", "actors") if getattr(args, p)), "default")
     name = args.name or out.resolve().name
-    dataset = generate_dataset(config, seed=args.seed, name=name)
+    if preset == "actors":
+        from clp.synthetic_actors import MultiActorConfig, generate_multi_actor_dataset
+
+        dataset = generate_multi_actor_dataset(MultiActorConfig(), seed=args.seed, name=name)
+    else:
+        config = {
+            "default": ProtocolConfig,
+            "variant": ProtocolConfig.variant,
+            "tempo": ProtocolConfig.tempo,
+        }[preset]()
+        dataset = generate_dataset(config, seed=args.seed, name=name)
     generator = dict(dataset.generator or {})
     generator["preset"] = preset
     where = "OUT_DIR" if out.is_absolute() else out.as_posix()

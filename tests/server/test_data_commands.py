@@ -57,6 +57,23 @@ def test_generate_recordings_variant(generated, tmp_path):
     assert different != (generated / "test/B_RO_24.csv").read_bytes()
 
 
+def test_generate_recordings_actors(tmp_path, monkeypatch):
+    from clp import synthetic_actors
+
+    config = synthetic_actors.MultiActorConfig
+    small = config(train_actors=2, test_actors=1, reaches_per_pair=1)
+    monkeypatch.setattr(synthetic_actors, "MultiActorConfig", lambda: small)
+    out = tmp_path / "multi-actor"
+    assert run("generate-recordings", str(out), "--seed", "4", "--actors") == 0
+    ds = read_dataset(out)
+    assert len(ds.train()) == 16 and len(ds.test()) == 8
+    assert {r.name.split("/")[1][:2] for r in ds.test()} == {"A3"}
+    assert ds.generator["preset"] == "actors" and ds.generator["module"] == "clp.synthetic_actors"
+    assert ds.generator["command"] == "clp generate-recordings OUT_DIR --seed 4 --actors"
+    assert config.from_dict(ds.generator["config"]) == small
+    assert [a["split"] for a in ds.generator["actors"]] == ["train", "train", "test"]
+
+
 def test_generate_recordings_refuses_a_file_as_folder(tmp_path):
     target = tmp_path / "file"
     target.write_text("x")
