@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from clp.recordings import Recording, format_recording, read_dataset
+from clp.recordings import Recording, format_recording, read_dataset, read_recording
 from clp.synthetic import (
     ACTIONS,
     APPROACH_SIDES,
@@ -25,6 +26,12 @@ from clp.synthetic import (
     swing_profile,
     synthesize_reach,
     training_starts,
+)
+from clp.synthetic_actors import (
+    MultiActorConfig,
+    actor_entries,
+    actor_seeds,
+    generate_actor_recording,
 )
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -340,6 +347,43 @@ def test_committed_datasets_regenerate_byte_identical(name, dataset, variant_dat
         rec = regenerated.recordings[index]
         expected = (folder / f"{rec.name}.csv").read_bytes()
         assert format_recording(rec, COMMITTED_DECIMALS, regenerated.objects).encode() == expected
+
+
+def test_committed_multi_actor_set_regenerates_byte_identical():
+    folder = ROOT / "recordings" / "multi-actor"
+    manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    generator = manifest["generator"]
+    config, seed = MultiActorConfig(), 3
+    assert generator["seed"] == seed and generator["preset"] == "actors"
+    assert MultiActorConfig.from_dict(generator["config"]) == config
+    entries = actor_entries(config)
+    listed = [(r["file"], r["split"], r["action"], r["object"]) for r in manifest["recordings"]]
+    assert listed == [(f"{e.name}.csv", e.split, e.action, e.object) for e in entries]
+    styles, seeds = actor_seeds(config, seed)
+    assert generator["actors"] == [s.to_dict() for s in styles]
+    for index in (0, 1, 217, 399, 400, 555, 639):
+        rng = np.random.default_rng(seeds[index])
+        rec, _ = generate_actor_recording(config, styles, entries[index], rng)
+        expected = (folder / f"{rec.name}.csv").read_bytes()
+        assert format_recording(rec, COMMITTED_DECIMALS, OBJECTS).encode() == expected
+
+
+def test_committed_multi_actor_gaps_read_back_as_nan():
+    folder = ROOT / "recordings" / "multi-actor"
+    config = MultiActorConfig()
+    entries = actor_entries(config)
+    styles, seeds = actor_seeds(config, 3)
+    for k in range(0, len(entries), 7):
+        rec, _ = generate_actor_recording(
+            config, styles, entries[k], np.random.default_rng(seeds[k])
+        )
+        if np.isnan(rec.wrist).any():
+            committed = read_recording(folder / f"{rec.name}.csv", objects=OBJECTS)
+            np.testing.assert_array_equal(
+                np.isnan(committed.wrist[:, 0]), np.isnan(rec.wrist[:, 0])
+            )
+            return
+    pytest.fail("no recording with a gap among those looked at")
 
 
 def test_golden_recording_is_a_committed_test_recording():
