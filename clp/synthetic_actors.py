@@ -53,7 +53,7 @@ otherwise; ``A`` = actor-level draw, ``T`` = trial-level draw):
   submovement. The reach is one movement for an onset/end rule on the speed.
 * **Hesitation** (A, T): with an actor's probability (A: 0–30 %) the primary
   submovement's clock slows down once, by a Gaussian dip in its rate (depth
-  35–70 %, std 0.05–0.10 s, centred at 25–60 % of the primary's duration): a
+  35–70 %, width w = 0.05–0.10 s, centred at 25–60 % of the primary's duration): a
   dip in the speed, not a stop (made 20 % shallower until the speed passes
   the same test). This is a phenomenological model of a pause of the hand,
   not one taken from a particular study.
@@ -236,7 +236,7 @@ class MultiActorConfig:
     hesitation_phase: _Range = (0.25, 0.6)
     """Centre of the hesitation, a fraction of the primary's duration."""
     hesitation_width: _Range = (0.05, 0.1)
-    """Std (s) of the Gaussian dip of the clock rate."""
+    """Width w (s) of the dip h exp(−((t − t_h)/w)²) of the clock rate."""
     marker_noise: _Range = (0.0007, 0.0016)
     """Actor's marker noise std (m)."""
     marker_noise_correlation: _Range = (0.3, 0.6)
