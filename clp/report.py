@@ -144,6 +144,12 @@ class ReportConfig:
         )
 
 
+def ordinal(n: int) -> str:
+    """``1st``, ``2nd``, ``3rd``, ``4th``, …, ``11th``, ``21st``."""
+    suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
+    return f"{n}{suffix}"
+
+
 def _summary(result: EvaluationResult) -> dict[str, Any]:
     return {
         "n": result.n,
@@ -663,7 +669,7 @@ def report_markdown(rep: dict, command: str = "") -> str:
         f"# CLP reproduction report: `{rep['dataset']}`",
         "",
         f"Model set trained on `{rep['model_set']}`; {rep['n_test']} test recordings for CLP, "
-        f"{rep['n_baseline']} of them (every {rep['config']['baseline_stride']}th) for the "
+        f"{rep['n_baseline']} of them (every {ordinal(rep['config']['baseline_stride'])}) for the "
         f"side-by-side comparisons with the baselines. Computed in {rep['compute_s']:.0f} s"
         f" (whole command {rep.get('total_s', rep['compute_s']):.0f} s).",
         "",
@@ -1006,7 +1012,9 @@ def lasa_markdown(rep: dict, command: str = "") -> str:
     cfg = rep["config"]
     rec = rep["recognition"]
     samples = (
-        "all 1000 samples" if cfg["stride"] == 1 else f"every {cfg['stride']}th of the 1000 samples"
+        "all 1000 samples"
+        if cfg["stride"] == 1
+        else f"every {ordinal(cfg['stride'])} of the 1000 samples"
     )
     lines = [
         "# LASA handwriting benchmark",
