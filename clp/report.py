@@ -85,6 +85,22 @@ FIGURES: tuple[str, ...] = (
     "suggestions.png",
 )
 
+#: The default recognizer's parts, removed one at a time (and the paper's): name → the
+#: changes to :class:`~clp.recognition.RecognitionConfig`. Each keeps the model set's
+#: tuned error scale (κ for ``path`` weighting, τ for ``time``).
+ABLATIONS: tuple[tuple[str, dict[str, Any]], ...] = (
+    ("default (21 tempos 0.25–4×, path, velocity term)", {}),
+    ("no velocity term (c = 0)", {"velocity_weight": 0.0}),
+    ("9 tempos 0.4–2.5×", {"tempo_range": (0.4, 2.5), "tempo_count": 9}),
+    ("one tempo (α = 1)", {"tempo_range": (1.0, 1.0), "tempo_count": 1}),
+    ("time weighting (τ), tempo bank, positions only", {
+        "weighting": "time", "velocity_weight": 0.0,
+    }),
+    ("the paper's (one tempo, time, positions)", {
+        "weighting": "time", "tempo_range": (1.0, 1.0), "tempo_count": 1, "velocity_weight": 0.0,
+    }),
+)  # fmt: skip
+
 _COLORS = {"CLP": "tab:blue", "CLP-paper": "tab:purple", "DMP": "tab:orange", "DTW": "tab:green"}
 
 
@@ -116,6 +132,17 @@ class ReportConfig:
     """Use every n-th of those for the baselines (and the side-by-side CLP figures)."""
     baselines: bool = True
     """Train and run the DMP and DTW baselines."""
+    ablations: bool = True
+    """Run the default recognizer with each of its parts removed (:data:`ABLATIONS`)."""
+    ablation_conditions: tuple[Condition, ...] = (
+        Condition(),
+        Condition(speed=0.5),
+        Condition(speed=2.0),
+        Condition("begin", 0.4),
+        Condition("end", 0.4),
+    )
+    """The conditions of the ablation table (the tuning's; ``observe_rest`` is set from
+    :attr:`observe_rest`)."""
     observe_rest: bool = False
     """Observe the rest after each movement too (a comparison; a decision after the
     movement's end then counts as late). By default every observation ends where
@@ -141,6 +168,7 @@ class ReportConfig:
             onset_factors=(2.0,),
             test_stride=4,
             baseline_stride=1,
+            ablation_conditions=(Condition(), Condition(speed=2.0)),
         )
 
 
@@ -148,6 +176,17 @@ def ordinal(n: int) -> str:
     """``1st``, ``2nd``, ``3rd``, ``4th``, …, ``11th``, ``21st``."""
     suffix = "th" if 10 <= n % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(n % 10, "th")
     return f"{n}{suffix}"
+
+
+def condition_label(condition: Condition) -> str:
+    """``plain``, ``speed 0.5×``, ``40 % occluded, beginning``, or both."""
+    parts = []
+    if condition.speed != 1.0:
+        parts.append(f"speed {condition.speed:g}×")
+    if condition.occlusion != "none" and condition.occluded_fraction > 0:
+        pct = f"{100 * condition.occluded_fraction:g} %"
+        parts.append(f"{pct} occluded, {_WHERE[condition.occlusion]}")
+    return ", ".join(parts) or "plain"
 
 
 def _summary(result: EvaluationResult) -> dict[str, Any]:
@@ -179,6 +218,12 @@ def _jobs(config: ReportConfig, model_set: ModelSet, methods: Sequence[str], sub
     onset = model_set.online_onset_speed or model_set.onset_speed
     for k in config.onset_factors:
         jobs[("CLP", "onset", k)] = Job("CLP", plain, replace(base, onset_speed=k * onset))
+    if config.ablations:
+        for name, changes in ABLATIONS:
+            for i, cond in enumerate(config.ablation_conditions):
+                jobs[("CLP", f"ablation:{name}", float(i))] = Job(
+                    "CLP", replace(cond, observe_rest=rest), replace(base, **changes)
+                )
     return jobs
 
 
@@ -348,6 +393,25 @@ def compute_report(
         res = outcomes_from_traces(traces[("CLP", "onset", k)], labels, u)
         rows.append({"factor": k, "onset_speed": k * onset, **_summary(res)})
     out["onset"] = rows
+    if config.ablations:
+        out["ablations"] = {
+            "conditions": [condition_label(c) for c in config.ablation_conditions],
+            "rows": [
+                {
+                    "name": name,
+                    "changes": {k: list(v) if isinstance(v, tuple) else v for k, v in ch.items()},
+                    "results": [
+                        _summary(
+                            outcomes_from_traces(
+                                traces[("CLP", f"ablation:{name}", float(i))], labels, u
+                            )
+                        )
+                        for i in range(len(config.ablation_conditions))
+                    ],
+                }
+                for name, ch in ABLATIONS
+            ],
+        }
     out["compute_s"] = time.perf_counter() - t_start
     return out, traces
 
@@ -659,6 +723,29 @@ def _table(header: Sequence[object], rows: Sequence[Sequence[object]]) -> list[s
     return [_row(header), _row(["---"] * len(header)), *(_row(r) for r in rows)]
 
 
+def _ablation_lines(rep: dict) -> list[str]:
+    """The ablation table (empty when the report ran without ablations)."""
+    abl = rep.get("ablations")
+    if not abl:
+        return []
+    lines = [
+        "",
+        "## Ablations: the default recognizer's parts",
+        "",
+        f"CLP at Υ = {rep['config']['threshold']:g} on all {rep['n_test']} test recordings, "
+        "the same models, onset rule and tuned error scale (κ for path weighting, τ for "
+        "time weighting); each row removes or changes one part of the default. Each cell: "
+        "success / mean decision fraction (undecided).",
+        "",
+    ]
+
+    def cell(r: dict) -> str:
+        return f"{_f(r['success_rate'])} / {_f(r['mean_decision_fraction'], 2)} ({r['undecided']})"
+
+    rows = [[row["name"], *(cell(r) for r in row["results"])] for row in abl["rows"]]
+    return lines + _table(["recognizer", *abl["conditions"]], rows)
+
+
 def report_markdown(rep: dict, command: str = "") -> str:
     """REPORT.md for the numbers of :func:`compute_report`."""
     labels = rep["labels"]
@@ -843,6 +930,7 @@ def report_markdown(rep: dict, command: str = "") -> str:
         rows.append([f"{m}: undecided", *(r["undecided"] for r in sp[m])])
         rows.append([f"{m}: late", *(r.get("late", 0) for r in sp[m])])
     lines += _table(["M", *(f"{s:g}" for s in sp["speeds"])], rows)
+    lines += _ablation_lines(rep)
     cfg = rep["config"]
     lines += [
         "",

@@ -11,7 +11,7 @@ from clp.evaluation import Condition, Trace, evaluate, outcomes_from_traces
 from clp.model_io import save_model_set
 from clp.recognition import hypothesis_labels
 from clp.recordings import write_dataset
-from clp.report import FIGURES, ReportConfig, ordinal
+from clp.report import ABLATIONS, FIGURES, ReportConfig, condition_label, ordinal
 from clp.sweeps import (
     Job,
     Recognizers,
@@ -139,9 +139,23 @@ def test_report_runs_on_the_small_set_and_writes_every_figure(
         assert rep["occlusion"][scen]["CLP_all"][0]["success_rate"] == plain
     speeds = rep["speed"]["speeds"]
     assert rep["speed"]["thresholds"]["4.0"][speeds.index(1.0)] == plain
+    # The ablations: the default row is the plain CLP, the paper's row is CLP-paper.
+    abl = rep["ablations"]
+    assert abl["conditions"] == ["plain", "speed 2×"]
+    rows = {row["name"]: row["results"] for row in abl["rows"]}
+    assert len(rows) == len(ABLATIONS)
+    assert rows[ABLATIONS[0][0]][0] == {k: rep["clp"][k] for k in rows[ABLATIONS[0][0]][0]}
+    assert rows[ABLATIONS[-1][0]][0] == rep["side_by_side"]["CLP-paper"]["plain"]
+    assert "## Ablations" in text
 
 
 def test_ordinal_suffixes():
     assert [ordinal(n) for n in (1, 2, 3, 4, 11, 12, 13, 21, 22, 102, 111)] == [
         "1st", "2nd", "3rd", "4th", "11th", "12th", "13th", "21st", "22nd", "102nd", "111th",
     ]  # fmt: skip
+
+
+def test_condition_labels():
+    assert condition_label(Condition()) == "plain"
+    assert condition_label(Condition(speed=0.5)) == "speed 0.5×"
+    assert condition_label(Condition("begin", 0.4)) == "40 % occluded, beginning"
