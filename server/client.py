@@ -28,7 +28,7 @@ import numpy as np
 from websockets.sync.client import connect
 
 from clp.recordings import MANIFEST, Recording, read_recording
-from server.catalogue import label_from_name
+from server.game.catalogue import label_from_name
 
 
 @dataclass(frozen=True)

@@ -31,8 +31,8 @@ from clp.learning import ModelSet
 from clp.model_io import save_model_set
 from clp.recognition import recognize
 from clp.recordings import read_recording
-from server.live import free_port
 from server.settings import REPO
+from server.web.live import free_port
 
 pytestmark = pytest.mark.slow
 

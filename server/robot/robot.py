@@ -15,7 +15,7 @@ after being near an object, farther than ``leave_radius`` from both.
 
 :meth:`Robot.fault` says, after a tick, whether the simulated state can go on
 (finite, MuJoCo's instability warnings silent, joint speeds sane); its caller
-resets the robot when it cannot (``server.game``).
+resets the robot when it cannot (``server.game.game``).
 
 Headless: nothing here needs a server or a display.
 """

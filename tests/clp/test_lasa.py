@@ -24,7 +24,7 @@ from clp.lasa import (
 )
 from clp.learning import TrainingConfig, train_model_set
 from clp.recordings import read_dataset, write_dataset
-from server.commands.lasa import load_lasa
+from server.cli.commands.lasa import load_lasa
 from tests.helpers import assert_close
 
 

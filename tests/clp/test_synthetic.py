@@ -33,7 +33,7 @@ COMMITTED = {
     "paper-protocol-variant": (ProtocolConfig.variant(), 1),
     "paper-protocol-tempo": (ProtocolConfig.tempo(), 2),
 }
-#: Decimals of the committed CSVs (server.commands.data.GENERATED_DECIMALS).
+#: Decimals of the committed CSVs (server.cli.commands.data.GENERATED_DECIMALS).
 COMMITTED_DECIMALS = 3
 
 

@@ -16,9 +16,9 @@ from fastapi.testclient import TestClient
 from clp.learning import ModelSet
 from clp.recognition import recognize
 from clp.recordings import Recording
-from server.app import create_app
-from server.catalogue import Catalogue
+from server.game.catalogue import Catalogue
 from server.settings import REPO, Settings
+from server.web.app import create_app
 
 PAPER = REPO / "recordings" / "paper-protocol"
 

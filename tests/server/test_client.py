@@ -9,8 +9,8 @@ import pytest
 from clp.evaluation import Condition, evaluate
 from clp.recognition import RecognitionConfig
 from server.client import GameClient, expand_paths, label_of, load_recording, summary
-from server.live import LiveServer
 from server.settings import Settings
+from server.web.live import LiveServer
 from tests.server.conftest import PAPER
 
 
@@ -69,7 +69,7 @@ def test_realtime_play_takes_the_recording_time(live, recognized_right):
 def _client_command(argv: list[str]) -> int:
     import argparse
 
-    from server.commands import client
+    from server.cli.commands import client
 
     parser = argparse.ArgumentParser(prog="clp")
     client.register(parser.add_subparsers())

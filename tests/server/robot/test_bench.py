@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from server.bench import sim
+from server.cli.bench import sim
 from server.robot.robot import Robot
 
 

@@ -7,7 +7,7 @@ import argparse
 import numpy as np
 import pytest
 
-from server.commands import robot as robot_command
+from server.cli.commands import robot as robot_command
 from server.robot.render import SceneRenderer
 from server.robot.robot import Robot
 from server.robot.scene import scene_model

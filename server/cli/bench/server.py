@@ -1,0 +1,486 @@
+"""``clp bench server``: REST latency under concurrent clients, and the 100-Hz loop's punctuality.
+
+Starts ``clp serve`` in a subprocess on free loopback ports (so the load
+generator does not share the server's interpreter), then
+
+1. ``POST /api/recognize`` with 2-s trajectories (200 samples of the test
+   recordings from just before their onsets, a different one each request)
+   from ``--clients`` concurrent clients on their own keep-alive connections,
+   each sending ``--requests`` requests back to back (a saturating closed
+   loop), then paced (each client starting one every ``--interval`` s):
+   latency percentiles, errors (anything but a 200 with a recognition result)
+   and how many requests were decided (targets: p50 ≤ 30 ms, p99 ≤ 100 ms,
+   no errors);
+2. one browser game: a viewer connected through the app's ``/viser`` proxy
+   (a WebSocket client that reads every scene message), replaying test
+   recordings back to back for ``--seconds``: the share of late ticks of its
+   100-Hz loop (target ≤ 1 %).
+
+Before and after the REST runs it also times the same requests in its own
+process, one at a time (``reference``: CPU per request with nothing else
+running). The figures under load depend on how fast the machine is at the
+time; this reference says how fast that was, so that runs made at different
+times can be compared.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import gc
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import uvloop
+
+from clp.learning import ModelSet
+from server.cli.bench import add_data_arguments
+from server.settings import REPO
+from server.web.live import free_port
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_data_arguments(parser)
+    parser.add_argument("--clients", type=int, default=20, help="concurrent REST clients")
+    parser.add_argument("--requests", type=int, default=25, help="requests per client")
+    parser.add_argument(
+        "--interval",
+        type=float,
+        default=2.0,
+        help="paced run: each client starts a request every INTERVAL s (0: skip it)",
+    )
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the loop run")
+    parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
+    parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
+
+
+def reference_ms(model_set: ModelSet, bodies: list[bytes], passes: int = 3) -> float:
+    """CPU (ms) per request of answering ``bodies`` in this process, one at a time: the
+    median over ``passes`` passes (after one untimed pass that loads the compiled kernels)."""
+    from server.settings import Settings
+    from server.web.workers import handle_recognize, request_limits
+
+    settings = Settings()
+    limits = request_limits(model_set, settings.max_request_samples, settings.max_trajectory_s)
+    for body in bodies:
+        handle_recognize(model_set, body, limits)
+    per_pass = []
+    gc.collect()
+    gc.freeze()  # as a worker does (server.web.workers): collections skip the models' heap
+    try:
+        for _ in range(passes):
+            t0 = time.process_time()
+            for body in bodies:
+                handle_recognize(model_set, body, limits)
+            per_pass.append((time.process_time() - t0) / len(bodies))
+    finally:
+        gc.unfreeze()
+    return round(1e3 * float(np.median(per_pass)), 2)
+
+
+def _trajectories(dataset: str) -> list[bytes]:
+    """Request bodies: 2 s (200 samples) of each test recording from just before its onset.
+
+    Every request of the run carries a different recording's trajectory in
+    turn, as different players' reaches would (nothing can be reused between
+    requests).
+    """
+    from clp.recordings import read_dataset
+
+    bodies = []
+    for rec in read_dataset(dataset).test():
+        speed = np.linalg.norm(np.gradient(rec.wrist, rec.t, axis=0), axis=1)
+        onset = int(np.argmax(np.nan_to_num(speed) > 0.05))
+        start = max(0, onset - 20)
+        sl = slice(start, start + 200)
+        if len(rec.t[sl]) < 200:
+            continue
+        body = {
+            "t": rec.t[sl].tolist(),
+            "wrist": [None if np.isnan(w).any() else w.tolist() for w in rec.wrist[sl]],
+            "objects": {o: rec.object_position(o).tolist() for o in ("LO", "RO")},
+            "threshold": 4,
+        }
+        bodies.append(json.dumps(body).encode())
+    if not bodies:
+        raise ValueError(f"no test recording of {dataset} has 200 samples from its onset")
+    return bodies
+
+
+class _Connection:
+    """A minimal HTTP/1.1 keep-alive client connection for the load generator.
+
+    httpx spends about as much CPU per request as the server's HTTP stack; on a
+    2-core machine where generator and server share the cores that would be
+    measured as server latency. This sends a fixed POST and reads the response
+    (Content-Length or chunked), nothing more.
+    """
+
+    def __init__(self, host: str, port: int) -> None:
+        self.host, self.port = host, port
+        self.reader: asyncio.StreamReader | None = None
+        self.writer: asyncio.StreamWriter | None = None
+
+    async def post(self, path: str, body: bytes) -> tuple[int, bytes]:
+        if self.writer is None or self.writer.is_closing():
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        assert self.reader is not None
+        head = (
+            f"POST {path} HTTP/1.1\r\nHost: {self.host}:{self.port}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(body)}\r\n\r\n"
+        )
+        self.writer.write(head.encode() + body)
+        status_line, *lines = (await self.reader.readuntil(b"\r\n\r\n")).split(b"\r\n")
+        status = int(status_line.split()[1])
+        headers = {}
+        for line in lines:
+            if b":" in line:
+                key, value = line.split(b":", 1)
+                headers[key.strip().lower()] = value.strip()
+        if b"content-length" in headers:
+            content = await self.reader.readexactly(int(headers[b"content-length"]))
+        elif headers.get(b"transfer-encoding") == b"chunked":
+            parts = []
+            while size := int((await self.reader.readuntil(b"\r\n")).strip(), 16):
+                parts.append(await self.reader.readexactly(size + 2))
+            await self.reader.readuntil(b"\r\n")
+            content = b"".join(p[:-2] for p in parts)
+        else:
+            raise ValueError("response without Content-Length or chunked encoding")
+        if headers.get(b"connection") == b"close":
+            self.close()
+        return status, content
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+def proc_stat(pid: int) -> tuple[int, float]:
+    """(parent pid, CPU seconds user + system) of ``pid``, from ``/proc/<pid>/stat``."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_seconds(pid: int) -> dict[str, float]:
+    """CPU time (user + system, s) of process ``pid``, of its child processes
+    together, and of this process."""
+    children = 0.0
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                parent, cpu = proc_stat(int(entry.name))
+            except (OSError, IndexError, ValueError):
+                continue  # gone meanwhile
+            children += cpu if parent == pid else 0.0
+    own = os.times()
+    return {"server": proc_stat(pid)[1], "workers": children, "client": own.user + own.system}
+
+
+async def _load(
+    url: str,
+    bodies: list[bytes],
+    clients: int,
+    requests: int,
+    interval: float = 0.0,
+    server_pid: int | None = None,
+) -> dict[str, Any]:
+    """Latencies, errors and decided responses of ``clients`` concurrent clients
+    sending ``requests`` each; the wall time and, given ``server_pid`` (Linux),
+    the CPU time of the server process, its children (the recognition workers)
+    and this load generator, all over the measured requests only.
+
+    Each client has its own keep-alive connection. ``interval`` 0: back to back
+    (a saturating, closed loop); otherwise each client starts a request every
+    ``interval`` s (staggered), as players submitting a 2-s movement each would.
+    A response counts as an error unless it is a 200 with a recognition result.
+    """
+    latencies: list[float] = []
+    errors = decided = 0
+    address = httpx.URL(url)
+    connections = [_Connection(address.host, address.port or 80) for _ in range(clients)]
+    for c in connections:  # connect and warm up
+        await c.post("/api/recognize", bodies[0])
+    cpu0 = _cpu_seconds(server_pid) if server_pid else {}
+    t0 = time.perf_counter()
+
+    async def worker(k: int) -> None:
+        nonlocal errors, decided
+        start = time.perf_counter() + interval * k / clients
+        for i in range(requests):
+            if interval > 0:
+                await asyncio.sleep(max(0.0, start + i * interval - time.perf_counter()))
+            t0 = time.perf_counter()
+            try:
+                body = bodies[(k * requests + i) % len(bodies)]
+                status, content = await connections[k].post("/api/recognize", body)
+                ok = status == 200 and content.startswith(b'{"labels":')
+                decided += ok and b'"decision":{' in content
+            except (OSError, ValueError, asyncio.IncompleteReadError):
+                connections[k].close()
+                ok = False
+            latencies.append(time.perf_counter() - t0)
+            errors += not ok
+
+    try:
+        await asyncio.gather(*(worker(k) for k in range(clients)))
+        wall = time.perf_counter() - t0
+        cpu1 = _cpu_seconds(server_pid) if server_pid else {}
+    finally:
+        for c in connections:
+            c.close()
+    return {
+        "latencies": latencies,
+        "errors": errors,
+        "decided": decided,
+        "wall": wall,
+        "cpu": {k: cpu1[k] - cpu0[k] for k in cpu0},
+    }
+
+
+def _camera_message() -> bytes:
+    """What a browser sends first: viser counts a client as connected from its camera."""
+    import msgspec.msgpack
+
+    return msgspec.msgpack.encode(
+        {
+            "type": "ViewerCameraMessage",
+            "wxyz": [1.0, 0.0, 0.0, 0.0],
+            "position": [0.95, 0.62, 0.42],
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 100.0,
+            "image_height": 720,
+            "image_width": 1280,
+            "look_at": [-0.12, 0.0, -0.02],
+            "up_direction": [0.0, 0.0, 1.0],
+        }
+    )
+
+
+def viser_payload(message: bytes) -> bytes:
+    """The msgpack part of a viser WebSocket message, decompressed.
+
+    Viser sends ``[8 bytes] msgpack size, [8 bytes] compressed size, the zstd
+    frame, binary buffers`` (``viser.infra._infra``); anything else is returned
+    as it is.
+    """
+    import zstandard
+
+    if len(message) >= 16 and message[16:20] == b"\x28\xb5\x2f\xfd":  # zstd's magic number
+        size = int.from_bytes(message[:8], "little")
+        compressed = int.from_bytes(message[8:16], "little")
+        return zstandard.ZstdDecompressor().decompress(
+            message[16 : 16 + compressed], max_output_size=size
+        )
+    return message
+
+
+def _viewer(url: str, stop: threading.Event, counts: dict[str, Any]) -> None:
+    """A headless viewer through the app's /viser proxy that reads every scene message."""
+    import viser
+    from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
+
+    ws_url = url.replace("http://", "ws://") + "viser"
+    protocol = Subprotocol(f"viser-v{viser.__version__}")
+    with connect(ws_url, subprotocols=[protocol], max_size=None) as ws:
+        ws.send(_camera_message())
+        while not stop.is_set():
+            try:
+                message = ws.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            counts["messages"] += 1
+            counts["bytes"] += len(message)
+            if "session" not in counts:  # the page's status names its own session
+                raw = message if isinstance(message, bytes) else message.encode()
+                found = re.search(rb'data-session="([A-Za-z0-9_-]+)"', viser_payload(raw))
+                if found:
+                    counts["session"] = found.group(1).decode()
+
+
+def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
+    from clp.recordings import read_dataset
+
+    http = httpx.Client(base_url=url, timeout=30)
+    stop = threading.Event()
+    counts: dict[str, Any] = {"messages": 0, "bytes": 0}
+    viewer = threading.Thread(target=_viewer, args=(url, stop, counts), daemon=True)
+    viewer.start()
+    deadline = time.monotonic() + 30
+    while "session" not in counts and time.monotonic() < deadline:
+        time.sleep(0.2)
+    session_id = counts.get("session")
+    if session_id is None:
+        raise RuntimeError("the viewer's session did not appear")
+    # Let the viewer receive the scene (meshes) before measuring.
+    while counts["bytes"] < 1_000_000 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    time.sleep(1.0)
+    name = read_dataset(dataset).name
+    recs = [r.name for r in read_dataset(dataset).test()]
+    before = http.get(f"/api/sessions/{session_id}").json()
+    t_end = time.monotonic() + seconds
+    k = 0
+    while time.monotonic() < t_end:
+        http.post(f"/api/sessions/{session_id}/replay", json={"recording": f"{name}/{recs[k]}"})
+        k = (k + 1) % len(recs)
+        time.sleep(min(3.0, max(0.0, t_end - time.monotonic())))
+    after = http.get(f"/api/sessions/{session_id}").json()
+    stop.set()
+    viewer.join(5)
+    ticks = after["ticks"] - before["ticks"]
+    late = after["late_ticks"] - before["late_ticks"]
+    skipped = after["loop"]["skipped_ticks"] - before["loop"]["skipped_ticks"]
+    return {
+        "seconds": seconds,
+        "replays": k,
+        "ticks": ticks,
+        "late_ticks": late,
+        "skipped_ticks": skipped,
+        "late_percent": 100 * late / max(ticks + skipped, 1),
+        "tick_ms_p50": after["loop"]["tick_ms_p50"],
+        "tick_ms_p99": after["loop"]["tick_ms_p99"],
+        "tick_ms_max": after["loop"]["tick_ms_max"],
+        "cycles": after["score"]["right"] + after["score"]["wrong"] + after["score"]["undecided"],
+        "viewer_messages": counts["messages"],
+        "viewer_mbytes": round(counts["bytes"] / 1e6, 2),
+    }
+
+
+def start_server(models: str, dataset: str, log: Any = None) -> tuple[subprocess.Popen[bytes], str]:
+    """``clp serve`` in a subprocess on free loopback ports, once it answers; (process, URL).
+
+    Its stderr goes to ``log`` (default: this process's); it is stopped if it fails to start.
+    """
+    port, viser_port = free_port(), free_port()
+    url = f"http://127.0.0.1:{port}/"
+    cmd = [
+        sys.executable, "-m", "server.cli", "serve", "--port", str(port),
+        "--viser-port", str(viser_port), "--models", models, "--dataset", dataset,
+        "--log-level", "warning",
+    ]  # fmt: skip
+    server = subprocess.Popen(
+        cmd,
+        cwd=REPO,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        stdout=subprocess.DEVNULL,
+        stderr=log,
+    )
+    deadline = time.monotonic() + 180
+    while True:
+        try:
+            if httpx.get(url + "api/health", timeout=2).json().get("status") == "ok":
+                return server, url
+        except (httpx.HTTPError, ValueError):
+            pass
+        if server.poll() is not None or time.monotonic() > deadline:
+            stop_server(server)
+            raise RuntimeError("the server did not start")
+        time.sleep(0.3)
+
+
+def stop_server(server: subprocess.Popen[bytes]) -> None:
+    """Terminate, then kill if it has not exited within 20 s."""
+    server.terminate()
+    try:
+        server.wait(20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait(10)
+
+
+def run(args: argparse.Namespace) -> int:
+    from clp.model_io import load_model_set, model_set_exists
+    from server.cli.commands.core import train_with_progress
+
+    if not model_set_exists(args.models):
+        train_with_progress(args.dataset, args.models)
+    server, url = start_server(args.models, args.dataset)
+    out: dict[str, Any] = {"cpus": os.cpu_count()}
+    try:
+        if not args.skip_rest:
+            bodies = _trajectories(args.dataset)
+            model_set = load_model_set(args.models)
+            reference = {"before_ms": reference_ms(model_set, bodies)}
+            runs = {"recognize": 0.0}
+            if args.interval > 0:
+                runs["recognize_paced"] = args.interval
+            for key, interval in runs.items():
+                load = _load(url, bodies, args.clients, args.requests, interval, server.pid)
+                run_ = uvloop.run(load)
+                ms = np.asarray(run_["latencies"]) * 1e3
+                out[key] = {
+                    "clients": args.clients,
+                    "interval_s": interval,
+                    "requests": int(ms.size),
+                    "samples_per_request": 200,
+                    "errors": run_["errors"],
+                    "decided": run_["decided"],
+                    "p50_ms": round(float(np.percentile(ms, 50)), 1),
+                    "p90_ms": round(float(np.percentile(ms, 90)), 1),
+                    "p99_ms": round(float(np.percentile(ms, 99)), 1),
+                    "max_ms": round(float(ms.max()), 1),
+                    "throughput_rps": round(ms.size / run_["wall"], 1),
+                    "cpu_ms_per_request": {
+                        k: round(1e3 * v / ms.size, 2) for k, v in run_["cpu"].items()
+                    },
+                }
+            reference["after_ms"] = reference_ms(model_set, bodies)
+            out["reference"] = {"cpu_ms_per_request": reference}
+        if not args.skip_loop:
+            out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
+    finally:
+        stop_server(server)
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    for key in ("recognize", "recognize_paced"):
+        if key not in out:
+            continue
+        r = out[key]
+        how = (
+            "back to back"
+            if r["interval_s"] == 0
+            else f"each starting one every {r['interval_s']:g} s"
+        )
+        print(
+            f"POST /api/recognize (2-s trajectory), {r['clients']} concurrent clients {how}, "
+            f"{r['requests']} requests: p50 {r['p50_ms']} ms, p90 {r['p90_ms']} ms, "
+            f"p99 {r['p99_ms']} ms, max {r['max_ms']} ms, {r['errors']} errors, "
+            f"{r['decided']} decided, "
+            f"{r['throughput_rps']} req/s (targets p50 ≤ 30 ms, p99 ≤ 100 ms)"
+        )
+        cpu = r["cpu_ms_per_request"]
+        if cpu:
+            print(
+                f"  CPU per request: server process {cpu['server']} ms, recognition workers "
+                f"{cpu['workers']} ms, load generator {cpu['client']} ms"
+            )
+    if "reference" in out:
+        ref = out["reference"]["cpu_ms_per_request"]
+        print(
+            f"  reference (the same requests in one process, one at a time): "
+            f"{ref['before_ms']} ms of CPU per request before, {ref['after_ms']} ms after"
+        )
+    if "game_loop" in out:
+        g = out["game_loop"]
+        print(
+            f"game loop, one viewer session, {g['seconds']:g} s ({g['replays']} replays, "
+            f"{g['cycles']} cycles): {g['late_ticks']} late of {g['ticks']} ticks "
+            f"({g['late_percent']:.2f} %, target ≤ 1 %), tick p50 {g['tick_ms_p50']:.2f} ms, "
+            f"p99 {g['tick_ms_p99']:.2f} ms, max {g['tick_ms_max']:.1f} ms; viewer got "
+            f"{g['viewer_messages']} messages ({g['viewer_mbytes']} MB)"
+        )
+    return 0

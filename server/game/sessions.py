@@ -1,0 +1,712 @@
+"""Game sessions: one game per player, each with its own simulation, recognizer and actor.
+
+A :class:`Session` owns a :class:`~server.game.Game` (recognizer + robot) and a
+thread that drives it; nothing else touches the game, so sessions are
+isolated from each other and from the uvicorn event loop. Other threads talk
+to a session through :meth:`Session.post` (a command run between two ticks)
+and receive its events through :meth:`Session.subscribe`.
+
+Two kinds of loop:
+
+* **clocked** (a viewer's game): deadline-scheduled at ``settings.tick_hz``;
+  each tick asks the actor for the samples due (a replay in real time, or
+  the dragged marker) and steps the robot once. A tick that ends after its
+  slot is *late*; when the loop falls more than a period behind, the missed
+  ticks are skipped and counted late too.
+* **streamed** (the headless client's, over the WebSocket): every received
+  marker sample is one tick, so the stream is the clock — real time when the
+  client sends at 100 Hz, as fast as the server accepts with ``--fast``.
+
+A fault of the simulation (NaN or unstable state, or an exception in the
+robot's tick) resets that session's robot (``server.game.game``); the session logs
+it, counts it and tells its subscribers. More than ``MAX_SIM_RESETS`` resets
+within ``SIM_RESET_WINDOW_S`` stop the session with that reason.
+
+The :class:`SessionManager` bounds the number of sessions and closes those
+idle for longer than ``settings.idle_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+import logging
+import math
+import queue
+import secrets
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from clp.evaluation import Condition, decision_summary
+from clp.learning import ModelSet
+from clp.recordings import Recording, parse_label
+from server.game.actors import DragActor, IdleActor, ReplayActor
+from server.game.game import Event, Game, GameSnapshot, SimulationFault
+from server.robot.robot import Robot
+from server.robot.scene import SceneLayout, scene_model
+from server.settings import Settings
+
+Array = NDArray[np.float64]
+Subscriber = Callable[[Event], None]
+
+logger = logging.getLogger(__name__)
+
+#: A session whose simulation is reset more often than this within
+#: ``SIM_RESET_WINDOW_S`` is closed: its faults are not transient.
+MAX_SIM_RESETS = 3
+#: The window (s, wall clock) of ``MAX_SIM_RESETS``.
+SIM_RESET_WINDOW_S = 10.0
+
+
+def _malloc_trim() -> Callable[[], None]:
+    """glibc's ``malloc_trim(0)``, or a no-op where there is none."""
+    try:
+        import ctypes
+
+        trim = ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    trim.argtypes = [ctypes.c_size_t]
+
+    def release() -> None:
+        trim(0)
+
+    return release
+
+
+#: Hands the memory freed by a closed session back to the OS. A game's robot,
+#: recognizer and scene leave glibc heaps fragmented: without it the server's
+#: RSS grew ~0.1-0.2 MB per game played while the memory in use stayed flat
+#: (``clp bench soak``, BENCHMARKS.md).
+release_memory = _malloc_trim()
+
+
+def log_tag(session_id: str) -> str:
+    """How logs name a session: a prefix of its id (the whole id is the key to it)."""
+    return session_id[:6] + "…"
+
+
+class SessionsFull(RuntimeError):
+    """Every session slot is taken."""
+
+
+class SessionClosed(RuntimeError):
+    """The session has been closed."""
+
+
+@dataclass
+class LoopStats:
+    """Timing of a clocked loop."""
+
+    ticks: int = 0
+    """Ticks run."""
+    late_ticks: int = 0
+    """Ticks that ended after their slot, plus ticks skipped."""
+    skipped_ticks: int = 0
+    """Ticks skipped because the loop fell behind by more than a period."""
+    max_tick_s: float = 0.0
+    """Longest tick (s)."""
+    durations: list[float] = field(default_factory=list)
+    """Recent tick durations (s), for percentiles (bounded)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        d = np.asarray(self.durations) if self.durations else np.zeros(1)
+        return {
+            "ticks": self.ticks,
+            "late_ticks": self.late_ticks,
+            "skipped_ticks": self.skipped_ticks,
+            "late_fraction": self.late_ticks / max(self.ticks + self.skipped_ticks, 1),
+            "tick_ms_p50": float(np.percentile(d, 50) * 1e3),
+            "tick_ms_p99": float(np.percentile(d, 99) * 1e3),
+            "tick_ms_max": self.max_tick_s * 1e3,
+        }
+
+
+class RobotFactory:
+    """Makes one simulated iCub per session, sharing compiled scenes.
+
+    A session whose objects are within ``tolerance`` of the default layout's
+    shares its compiled MuJoCo model (the recognizer still uses the exact
+    positions); others get a scene built for their objects.
+    """
+
+    def __init__(
+        self,
+        model_set: ModelSet,
+        default_objects: Mapping[str, Array],
+        tolerance: float = 0.02,
+    ) -> None:
+        self.model_set = model_set
+        self.default_layout = SceneLayout.from_objects(
+            np.asarray(default_objects["LO"]), np.asarray(default_objects["RO"])
+        )
+        self.tolerance = tolerance
+        self._lock = threading.Lock()
+
+    def layout_for(self, objects: Mapping[str, Array]) -> SceneLayout:
+        """The scene layout a session with these objects plays in."""
+        lo, ro = np.asarray(objects["LO"], float), np.asarray(objects["RO"], float)
+        d = self.default_layout
+        if (
+            np.linalg.norm(lo - d.object_position("LO")) <= self.tolerance
+            and np.linalg.norm(ro - d.object_position("RO")) <= self.tolerance
+        ):
+            return d
+        return SceneLayout.from_objects(lo, ro)
+
+    def make(self, objects: Mapping[str, Array]) -> Robot:
+        """A robot at rest at a table with ``objects``."""
+        layout = self.layout_for(objects)
+        with self._lock:
+            model = scene_model(layout)
+        return Robot(models=self.model_set, layout=layout, model=model)
+
+
+class Session:
+    """One game and the thread that drives it.
+
+    Args:
+        session_id: the id clients use.
+        kind: ``viewer`` (a viser client's game, clocked) or ``api`` (streamed).
+        game: the game it owns.
+        settings: tick rate.
+        events_every: in a streamed session, send the state every n samples.
+    """
+
+    def __init__(
+        self,
+        session_id: str,
+        kind: str,
+        game: Game,
+        settings: Settings,
+        events_every: int = 1,
+    ) -> None:
+        if kind not in ("viewer", "api"):
+            raise ValueError(f"kind must be 'viewer' or 'api', got {kind!r}")
+        self.id = session_id
+        self.kind = kind
+        self.game = game
+        self.settings = settings
+        self.events_every = events_every
+        self.created = time.time()
+        self.last_activity = time.monotonic()
+        self.actor: IdleActor | ReplayActor | DragActor = IdleActor()
+        self.stats = LoopStats()
+        self.closed_reason: str | None = None
+        self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._input: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=2048)
+        self._subscribers: list[Subscriber] = []
+        self._sub_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._snapshot: GameSnapshot | None = None
+        self._snapshot_every = max(1, round(settings.tick_hz / settings.scene_hz))
+        self._clock = 0.0
+        self._streamed = 0
+        self._resets_seen = 0
+        self._fault_times: collections.deque[float] = collections.deque()
+        self._thread = threading.Thread(
+            target=self._run_clocked if kind == "viewer" else self._run_streamed,
+            name=f"game-{log_tag(session_id)}",
+            daemon=True,
+        )
+
+    # ---- life cycle --------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the loop thread."""
+        self._snapshot = self.game.snapshot()
+        self._thread.start()
+
+    def stop(self, reason: str, timeout: float = 5.0) -> None:
+        """Stop the loop (idempotent) and tell the subscribers why."""
+        if self.closed_reason is None:
+            self.closed_reason = reason
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+        self._emit([{"type": "closed", "reason": self.closed_reason}])
+
+    @property
+    def closed(self) -> bool:
+        """Whether the session has been stopped."""
+        return self._stop.is_set()
+
+    @property
+    def alive(self) -> bool:
+        """Whether its thread runs."""
+        return self._thread.is_alive()
+
+    def touch(self) -> None:
+        """Record activity (it postpones the idle timeout)."""
+        self.last_activity = time.monotonic()
+
+    @property
+    def idle_s(self) -> float:
+        """Seconds since the last activity."""
+        return time.monotonic() - self.last_activity
+
+    # ---- talking to the loop -----------------------------------------------------
+
+    def post(self, command: Callable[[], None]) -> None:
+        """Run ``command`` on the loop's thread between two ticks."""
+        if self.closed:
+            raise SessionClosed(f"session {self.id} is closed ({self.closed_reason})")
+        self._commands.put(command)
+
+    def call(self, command: Callable[[], Any], timeout: float = 5.0) -> Any:
+        """Run ``command`` on the loop's thread and return its result."""
+        done = threading.Event()
+        box: dict[str, Any] = {}
+
+        def run() -> None:
+            try:
+                box["value"] = command()
+            except Exception as exc:  # handed back to the caller
+                box["error"] = exc
+            finally:
+                done.set()
+
+        self.post(run)
+        if not done.wait(timeout):
+            raise TimeoutError(f"session {self.id} did not answer within {timeout} s")
+        if "error" in box:
+            raise box["error"]
+        return box.get("value")
+
+    def subscribe(self, subscriber: Subscriber) -> Callable[[], None]:
+        """Receive every event (called on the loop's thread; keep it quick)."""
+        with self._sub_lock:
+            self._subscribers.append(subscriber)
+
+        def unsubscribe() -> None:
+            with self._sub_lock:
+                if subscriber in self._subscribers:
+                    self._subscribers.remove(subscriber)
+
+        return unsubscribe
+
+    def snapshot(self) -> GameSnapshot | None:
+        """The latest state for a viewer (refreshed at ``settings.scene_hz``)."""
+        return self._snapshot
+
+    # ---- actors (viewer sessions) ------------------------------------------------
+
+    def play(self, recording: Recording, condition: Condition = Condition()) -> None:
+        """Replay a recording, from the next tick.
+
+        The replay is prepared (speed rule, occlusion) on the caller's thread, so
+        that the tick that starts it stays short.
+        """
+        self.touch()
+        actor = ReplayActor(recording, self.game.model_set, condition)
+
+        def start() -> None:
+            actor.start = self._clock
+            self.actor = actor
+            self._emit(self.game.start_cycle(actor.name, actor.label, actor.bounds))
+            self._emit([{"type": "actor", "actor": "replay", "name": actor.name}])
+
+        self.post(start)
+
+    def drag(self, position: Array) -> DragActor:
+        """Switch to a dragged marker at ``position``; returns it (move it with ``.move``)."""
+        self.touch()
+        actor = DragActor(position)
+
+        def start() -> None:
+            self.actor = actor
+            self._emit(self.game.start_cycle("drag", None, None, auto_end=True))
+            self._emit([{"type": "actor", "actor": "drag", "name": "drag"}])
+
+        self.post(start)
+        return actor
+
+    def stop_actor(self) -> None:
+        """Nobody plays: the current cycle ends and the robot returns."""
+        self.touch()
+
+        def stop() -> None:
+            self.actor = IdleActor()
+            self.game.actor_left()
+            self._emit(self.game.start_cycle("idle", None, None))
+
+        self.post(stop)
+
+    def set_threshold(self, threshold: float) -> None:
+        """Change Υ (from the next cycle)."""
+        self.touch()
+        self.post(lambda: self.game.set_threshold(threshold))
+
+    def reset_score(self) -> None:
+        """Start counting again."""
+        self.touch()
+
+        def reset() -> None:
+            self.game.score = type(self.game.score)()
+            self.game.cycles.clear()
+
+        self.post(reset)
+
+    # ---- streamed input (api sessions) -------------------------------------------
+
+    def put_nowait(self, item: tuple[Any, ...]) -> bool:
+        """Queue a streamed message; False when the queue is full (back-pressure)."""
+        try:
+            self._input.put_nowait(item)
+        except queue.Full:
+            return False
+        self.touch()
+        return True
+
+    # ---- the loops ---------------------------------------------------------------
+
+    def _emit(self, events: list[Event]) -> None:
+        if not events:
+            return
+        with self._sub_lock:
+            subscribers = list(self._subscribers)
+        for event in events:
+            for sub in subscribers:
+                try:
+                    sub(event)
+                except Exception:
+                    logger.exception("session %s: a subscriber failed", log_tag(self.id))
+
+    def _run_commands(self) -> None:
+        while True:
+            try:
+                command = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                command()
+            except Exception as exc:
+                logger.exception("session %s: command failed", log_tag(self.id))
+                self._emit([{"type": "error", "message": str(exc)}])
+
+    def _step(self) -> list[Event]:
+        """One robot tick of the game, and what a simulation fault means for the session."""
+        events = self.game.step()
+        if self.game.sim_resets != self._resets_seen and self.game.last_fault is not None:
+            self._resets_seen = self.game.sim_resets
+            events += self._on_fault(self.game.last_fault)
+        return events
+
+    def _on_fault(self, fault: SimulationFault) -> list[Event]:
+        logger.warning(
+            "session %s simulation reset: %s (reset %d, robot t = %.2f s)",
+            log_tag(self.id),
+            fault.reason,
+            fault.resets,
+            fault.robot_t,
+            exc_info=fault.error,
+        )
+        now = time.monotonic()
+        self._fault_times.append(now)
+        while now - self._fault_times[0] > SIM_RESET_WINDOW_S:
+            self._fault_times.popleft()
+        if len(self._fault_times) > MAX_SIM_RESETS:
+            reason = (
+                f"the simulation failed {len(self._fault_times)} times within "
+                f"{SIM_RESET_WINDOW_S:g} s (last: {fault.reason})"
+            )
+            logger.error("session %s stopped: %s", log_tag(self.id), reason)
+            if self.closed_reason is None:
+                self.closed_reason = reason
+            self._stop.set()  # the manager's reaper closes it, with this reason
+            return [{"type": "error", "message": reason}]
+        return []
+
+    def _tick(self) -> None:
+        self._run_commands()
+        events: list[Event] = []
+        for t, x in self.actor.samples(self._clock):
+            events += self.game.observe(t, x)
+        if self.actor.done:
+            events += self.game.actor_done()
+            self.actor = IdleActor()
+        events += self._step()
+        self._emit(events)
+        if self.stats.ticks % self._snapshot_every == 0:
+            self._snapshot = self.game.snapshot()
+
+    def _run_clocked(self) -> None:
+        period = self.settings.tick_s
+        stats = self.stats
+        t0 = time.perf_counter()
+        k = 0
+        try:
+            while not self._stop.is_set():
+                deadline = t0 + k * period
+                wait = deadline - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+                begin = time.perf_counter()
+                self._clock = k * period
+                self._tick()
+                end = time.perf_counter()
+                stats.ticks += 1
+                duration = end - begin
+                stats.max_tick_s = max(stats.max_tick_s, duration)
+                if len(stats.durations) >= 60_000:
+                    del stats.durations[:30_000]
+                stats.durations.append(duration)
+                if end > deadline + period:
+                    stats.late_ticks += 1
+                k += 1
+                behind = math.floor((time.perf_counter() - t0) / period) - k
+                if behind >= 1:
+                    k += behind
+                    stats.skipped_ticks += behind
+                    stats.late_ticks += behind
+        except Exception as exc:
+            logger.exception("session %s: the game loop failed", log_tag(self.id))
+            self.closed_reason = f"error: {exc}"
+            self._stop.set()
+            self._emit([{"type": "error", "message": str(exc)}])
+
+    def _run_streamed(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._run_commands()
+                try:
+                    item = self._input.get(timeout=0.05)
+                except queue.Empty:
+                    continue
+                self._handle(item)
+        except Exception as exc:
+            logger.exception("session %s: the game loop failed", log_tag(self.id))
+            self.closed_reason = f"error: {exc}"
+            self._stop.set()
+            self._emit([{"type": "error", "message": str(exc)}])
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        kind = item[0]
+        game = self.game
+        if kind == "sample":
+            _, t, x = item
+            try:
+                events = game.observe(t, x)
+            except ValueError as exc:
+                self._emit([{"type": "error", "message": str(exc)}])
+                return
+            events += self._step()
+            self.stats.ticks += 1
+            self._streamed += 1
+            if self._streamed % self.events_every == 0:
+                events.append(game.state_event())
+            self._emit(events)
+        elif kind == "start":
+            _, name, label, objects = item
+            self._streamed = 0
+            events = game.start_cycle(name, label)
+            if objects is not None:
+                try:
+                    game.set_objects(objects)
+                except ValueError as exc:
+                    events.append({"type": "error", "message": str(exc)})
+            self._emit(events)
+        elif kind == "end":
+            _, realtime = item
+            self._emit(game.actor_done())
+            self._settle(realtime)
+            self._emit([game.state_event(), {"type": "ready", "robot_t": game.robot.time}])
+        elif kind == "threshold":
+            game.set_threshold(item[1])
+        else:
+            self._emit([{"type": "error", "message": f"unknown message {kind!r}"}])
+
+    def _settle(self, realtime: bool, max_s: float = 15.0) -> None:
+        """Step the robot until the cycle is closed and the robot is at rest."""
+        period = self.settings.tick_s
+        t0 = time.perf_counter()
+        for k in itertools.count():
+            if self.game.idle or self._stop.is_set() or k * period > max_s:
+                return
+            if realtime:
+                wait = t0 + k * period - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+            self._emit(self._step())
+
+    def info(self) -> dict[str, Any]:
+        """JSON-ready summary (``GET /api/sessions/{id}``)."""
+        g = self.game
+        last = g.cycles[-1] if g.cycles else None
+        decision = g.decision
+        if decision is not None:
+            last_decision: dict[str, Any] | None = decision_summary(decision, g.decision_fraction)
+        elif last is not None and last.decision is not None:
+            action, obj = parse_label(last.decision)
+            last_decision = {
+                "action": action,
+                "object": obj,
+                "label": last.decision,
+                "t": last.decision_t,
+                "fraction": last.fraction,
+                "late": last.late,
+            }
+        else:
+            last_decision = None
+        return {
+            "id": self.id,
+            "kind": self.kind,
+            "created": self.created,
+            "idle_s": self.idle_s,
+            "phase": g.phase,
+            "robot_phase": g.robot.phase,
+            "actor": self.actor.kind,
+            "threshold": g.threshold,
+            "objects": {k: v.tolist() for k, v in g.objects.items()},
+            "score": g.score.to_dict(),
+            "ticks": self.stats.ticks,
+            "late_ticks": self.stats.late_ticks,
+            "sim_resets": g.sim_resets,
+            "loop": self.stats.to_dict(),
+            "last_decision": last_decision,
+            "last_cycle": None if last is None else last.to_dict(),
+        }
+
+
+class SessionManager:
+    """Creates, finds and closes sessions; at most ``settings.max_sessions`` at once."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        model_set: ModelSet,
+        robot_factory: RobotFactory | None = None,
+    ) -> None:
+        self.settings = settings
+        self.model_set = model_set
+        self.default_objects = {k: np.asarray(v, float) for k, v in settings.objects.items()}
+        self.robots = robot_factory or RobotFactory(model_set, self.default_objects)
+        self._sessions: dict[str, Session] = {}
+        self._lock = threading.Lock()
+        self._on_close: list[Callable[[Session], None]] = []
+        self._stop = threading.Event()
+        self._reaper: threading.Thread | None = None
+
+    def on_close(self, hook: Callable[[Session], None]) -> None:
+        """Call ``hook(session)`` after any session is closed."""
+        self._on_close.append(hook)
+
+    def create(
+        self,
+        kind: str,
+        objects: Mapping[str, Array] | None = None,
+        threshold: float | None = None,
+        events_every: int = 1,
+    ) -> Session:
+        """Open a session and start its loop.
+
+        Raises:
+            SessionsFull: ``max_sessions`` are open.
+        """
+        objs = self.default_objects if objects is None else objects
+        objs = {k: np.asarray(v, dtype=float) for k, v in objs.items()}
+        with self._lock:
+            if len(self._sessions) >= self.settings.max_sessions:
+                raise SessionsFull(
+                    f"the server is full: {len(self._sessions)} of "
+                    f"{self.settings.max_sessions} games are in progress; try again later"
+                )
+            # 128 random bits: the id is the only key to a session (never listed).
+            session_id = secrets.token_urlsafe(16)
+            # Reserve the slot before the (slower) robot construction.
+            self._sessions[session_id] = None  # type: ignore[assignment]
+        try:
+            robot = self.robots.make(objs)
+            game = Game(
+                self.model_set,
+                objs,
+                robot,
+                threshold=self.settings.threshold if threshold is None else threshold,
+            )
+            session = Session(session_id, kind, game, self.settings, events_every)
+            session.start()
+        except BaseException:
+            with self._lock:
+                self._sessions.pop(session_id, None)
+            raise
+        with self._lock:
+            self._sessions[session_id] = session
+        logger.info("session %s (%s) opened; %d open", log_tag(session_id), kind, len(self))
+        return session
+
+    def get(self, session_id: str) -> Session:
+        """The open session ``session_id``; KeyError if there is none."""
+        with self._lock:
+            session = self._sessions.get(session_id)
+        if session is None:
+            raise KeyError(session_id)
+        return session
+
+    def sessions(self) -> list[Session]:
+        """Open sessions, oldest first."""
+        with self._lock:
+            sessions = [s for s in self._sessions.values() if s is not None]
+        return sorted(sessions, key=lambda s: s.created)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._sessions)
+
+    def close(self, session_id: str, reason: str = "closed") -> bool:
+        """Stop and forget a session; False if it was not open."""
+        with self._lock:
+            session = self._sessions.get(session_id)
+            if session is None:
+                return False
+            del self._sessions[session_id]
+        session.stop(reason)
+        release_memory()
+        logger.info("session %s closed (%s); %d open", log_tag(session_id), reason, len(self))
+        for hook in self._on_close:
+            try:
+                hook(session)
+            except Exception:
+                logger.exception("on_close hook failed for session %s", log_tag(session_id))
+        return True
+
+    def reap(self) -> list[str]:
+        """Close sessions idle for too long or whose loop died; returns their ids."""
+        closed = []
+        for session in self.sessions():
+            if session.idle_s > self.settings.idle_timeout_s:
+                reason = f"idle for more than {self.settings.idle_timeout_s:g} s"
+            elif not session.alive:
+                reason = session.closed_reason or "loop stopped"
+            else:
+                continue
+            if self.close(session.id, reason):
+                closed.append(session.id)
+        return closed
+
+    def start_reaper(self, interval_s: float = 1.0) -> None:
+        """Run :meth:`reap` every ``interval_s`` in a background thread."""
+
+        def run() -> None:
+            while not self._stop.wait(interval_s):
+                try:
+                    self.reap()
+                except Exception:
+                    logger.exception("reaping sessions failed")
+
+        self._reaper = threading.Thread(target=run, name="session-reaper", daemon=True)
+        self._reaper.start()
+
+    def close_all(self, reason: str = "server shutting down") -> None:
+        """Stop the reaper and every session."""
+        self._stop.set()
+        for session in self.sessions():
+            self.close(session.id, reason)
+        if self._reaper is not None:
+            self._reaper.join(2.0)

@@ -1,0 +1,165 @@
+"""ASGI middleware of the app: the request-body size limit, and the recognize fast path.
+
+A body over ``Settings.max_body_bytes`` gets a 413 naming the limit, whether
+it announces its length (``Content-Length``, refused before a byte of it is
+read) or arrives in chunks (refused as soon as the running count passes the
+limit), so an oversized upload is never buffered.
+
+``POST /api/recognize`` forwards the raw body to a recognition worker and
+returns the worker's bytes (``server.web.workers``); :class:`RecognizeFastPath`
+does that below the body limit (and CORS, when on) but above FastAPI's
+routing, dependencies and response classes, which added nothing to it but
+cost: 0.26 of the server process's 0.64 ms per request under 20 clients.
+The three are put in front of FastAPI's own middleware stack
+(``server.web.app._App``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import orjson
+from starlette.exceptions import HTTPException
+
+Scope = dict[str, Any]
+Message = dict[str, Any]
+
+
+class BodyTooLarge(HTTPException):
+    """Raised from ``receive`` when a chunked body passes the limit.
+
+    An ``HTTPException``, so that whoever is reading the body (FastAPI's body
+    parsing, a route reading ``request.body()``) lets it through to the app's
+    exception handling, which answers 413.
+    """
+
+    def __init__(self, max_bytes: int) -> None:
+        super().__init__(
+            413, f"request body too large: more than {max_bytes} bytes; at most {max_bytes} bytes"
+        )
+
+
+class BodyLimit:
+    """Refuse HTTP request bodies over ``max_bytes`` with a 413."""
+
+    def __init__(self, app: Any, max_bytes: int) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    def _message(self, got: str) -> bytes:
+        detail = f"request body too large: {got}; at most {self.max_bytes} bytes"
+        return orjson.dumps({"detail": detail})
+
+    async def _refuse(self, send: Any, got: str) -> None:
+        body = self._message(got)
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(body)).encode()),
+                    (b"connection", b"close"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        for name, value in scope.get("headers", ()):
+            if name == b"content-length":
+                try:
+                    length = int(value)
+                except ValueError:
+                    length = -1
+                if length < 0:
+                    await self._refuse_bad_length(send, value)
+                    return
+                if length > self.max_bytes:
+                    await self._refuse(send, f"{length} bytes")
+                    return
+        seen = 0
+        started = False
+
+        async def counted_receive() -> Message:
+            nonlocal seen
+            message: Message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.max_bytes:
+                    raise BodyTooLarge(self.max_bytes)
+            return message
+
+        async def tracked_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, counted_receive, tracked_send)
+        except BodyTooLarge:
+            if started:
+                raise
+            await self._refuse(send, f"more than {self.max_bytes} bytes")
+
+    async def _refuse_bad_length(self, send: Any, value: bytes) -> None:
+        shown = value.decode(errors="replace")
+        body = orjson.dumps({"detail": f"invalid Content-Length {shown!r}"})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 400,
+                "headers": [(b"content-type", b"application/json")],
+            }
+        )
+        await send({"type": "http.response.body", "body": body})
+
+
+class RecognizeFastPath:
+    """``POST /api/recognize`` straight to the recognition workers, when they run.
+
+    ``workers()`` returns the running ``RecognitionWorkers`` or None (starting, shutting
+    down, or recognition inline): then the request goes on to the FastAPI route, which
+    answers the same way (and documents the endpoint).
+    """
+
+    def __init__(self, app: Any, workers: Callable[[], Any]) -> None:
+        self.app = app
+        self.workers = workers
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        pool = None
+        if scope["type"] == "http" and scope["method"] == "POST":
+            path, root = scope["path"], scope.get("root_path", "")
+            if root and path.startswith(root):
+                path = path[len(root) :]  # as Starlette's routing matches it
+            if path == "/api/recognize":
+                pool = self.workers()
+        if pool is None:
+            await self.app(scope, receive, send)
+            return
+        chunks = []
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return  # the client left: nobody to answer
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        status, content = await pool.recognize(b"".join(chunks))
+        await send(
+            {
+                "type": "http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-length", str(len(content)).encode()),
+                    (b"content-type", b"application/json"),
+                ],
+            }
+        )
+        await send({"type": "http.response.body", "body": content})

@@ -1,0 +1,68 @@
+"""What the routes share: the application's state, created once by the lifespan."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, WebSocket
+from fastapi.exceptions import RequestValidationError
+
+from clp.learning import ModelSet
+from server.game.catalogue import Catalogue
+from server.game.sessions import SessionManager
+from server.game.uploads import UploadStore
+from server.settings import Settings
+from server.viewer.scene import SceneServer
+from server.web.schemas import Limits
+from server.web.workers import RecognitionWorkers, request_limits
+
+
+@dataclass
+class AppState:
+    """The loaded model set, the sessions, the recordings, the uploads and the 3-D scene."""
+
+    settings: Settings
+    model_set: ModelSet
+    sessions: SessionManager
+    catalogue: Catalogue
+    scene: SceneServer | None = None
+    workers: RecognitionWorkers | None = None
+    uploads: UploadStore | None = None
+    sockets: set[str] = field(default_factory=set)
+    """Sessions with a WebSocket driving them (one at a time)."""
+    limits: Limits = field(init=False)
+    """What a request may hold (settings and the model set)."""
+
+    def __post_init__(self) -> None:
+        s = self.settings
+        self.limits = request_limits(self.model_set, s.max_request_samples, s.max_trajectory_s)
+
+
+def app_state(request: Request) -> AppState:
+    """The application's state; 503 while the server is starting."""
+    state = getattr(request.app.state, "clp", None)
+    if state is None:
+        raise HTTPException(503, "the server is starting")
+    return state
+
+
+async def get_state(request: Request) -> AppState:
+    """FastAPI dependency: the application's state (async: FastAPI runs a plain
+    function dependency in its thread pool, a thread hop per request)."""
+    return app_state(request)
+
+
+def get_ws_state(websocket: WebSocket) -> AppState:
+    """The application's state, for a WebSocket route."""
+    return websocket.app.state.clp
+
+
+def invalid(loc: tuple[str | int, ...], msg: str) -> RequestValidationError:
+    """A 422 naming the field ``loc`` (e.g. ``("body", "action")``), shaped as the
+    app's other validation errors."""
+    return RequestValidationError([{"loc": loc, "msg": msg, "type": "value_error"}])
+
+
+#: A route parameter ``state: State`` receives the application's state.
+State = Annotated[AppState, Depends(get_state)]

@@ -1,0 +1,361 @@
+"""Game sessions over REST, and the WebSocket the headless client plays through.
+
+WebSocket ``/api/sessions/{id}/ws`` — messages are JSON objects.
+
+In (client → server):
+
+* ``{"t": 0.01, "wrist": [x, y, z] | null}`` — one marker sample (null: not seen);
+* ``{"type": "samples", "t": [...], "wrist": [...]}`` — several at once;
+* ``{"type": "start", "name": "test/R_LO_03", "label": "R(LO)" | null,
+  "objects": {"LO": [x, y, z], "RO": [x, y, z]}}`` — a new observation (the
+  recognizer starts afresh, with these objects if given; the label only scores);
+* ``{"type": "end", "realtime": true}`` — the actor is done: the cycle closes and
+  the robot finishes its counter action and returns (at 100 Hz, or at once);
+* ``{"type": "threshold", "value": 4}`` — change Υ.
+
+Out (server → client): ``onset``, ``decision``, ``blink``, ``counter_action``,
+``phase``, ``state`` (signals, robot state; every ``events_every`` samples),
+``cycle`` (how the reach went, with the score), ``ready`` (after ``end``),
+``error`` and ``closed``. The session is closed when its WebSocket disconnects.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import math
+from typing import Any
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Response, WebSocket, WebSocketDisconnect
+
+from clp.evaluation import Condition
+from clp.recognition import hypothesis_labels
+from server.game.sessions import Session, SessionsFull
+from server.web.routers.deps import AppState, State, get_ws_state, invalid
+from server.web.schemas import (
+    MAX_COORDINATE,
+    MAX_TIME,
+    Limits,
+    ReplayRequest,
+    SessionCreate,
+    SessionList,
+    SessionOut,
+    error_responses,
+)
+
+router = APIRouter(prefix="/api", tags=["sessions"])
+
+
+def _session(state: AppState, session_id: str) -> Session:
+    try:
+        session = state.sessions.get(session_id)
+    except KeyError:
+        raise HTTPException(404, f"no session {session_id!r}") from None
+    session.touch()
+    return session
+
+
+@router.post(
+    "/sessions",
+    status_code=201,
+    response_model=SessionOut,
+    summary="Open a game session driven over the WebSocket",
+    responses=error_responses(400, 413, 422, 429, 503),
+)
+def create_session(state: State, body: SessionCreate | None = None) -> dict[str, Any]:
+    """Open a game (its own robot and recognizer); play it through ``/api/sessions/{id}/ws``."""
+    body = body or SessionCreate.model_validate({})
+    objects = None
+    if body.objects is not None:
+        objects = {k: np.asarray(v, dtype=float) for k, v in body.objects.items()}
+        reach = state.settings.object_range_m
+        for name, position in objects.items():
+            home = np.asarray(state.settings.objects[name], dtype=float)
+            if np.abs(position - home).max() > reach:
+                raise invalid(
+                    ("body", "objects", name),
+                    f"{name} at {position.tolist()} is more than {reach:g} m from its place "
+                    f"on the table {home.tolist()} in some coordinate: out of the robot's reach",
+                )
+    try:
+        session = state.sessions.create(
+            "api", objects=objects, threshold=body.threshold, events_every=body.events_every
+        )
+    except SessionsFull as exc:
+        # 429, not 503: the server is well, this client must wait for a free slot.
+        raise HTTPException(429, str(exc), headers={"Retry-After": "10"}) from None
+    return session.info()
+
+
+@router.get(
+    "/sessions",
+    response_model=SessionList,
+    summary="How many sessions are open",
+    responses=error_responses(503),
+)
+def list_sessions(state: State) -> dict[str, Any]:
+    """The number of open sessions (browser and API games) and the capacity; no ids."""
+    kinds = [s.kind for s in state.sessions.sessions()]
+    return {
+        "max_sessions": state.settings.max_sessions,
+        "open": len(state.sessions),
+        "viewer": kinds.count("viewer"),
+        "api": kinds.count("api"),
+    }
+
+
+@router.get(
+    "/sessions/{session_id}",
+    response_model=SessionOut,
+    summary="One session",
+    responses=error_responses(404, 503),
+)
+def get_session(session_id: str, state: State) -> dict[str, Any]:
+    """Phase, score, loop statistics and the last decision of a session."""
+    return _session(state, session_id).info()
+
+
+@router.delete(
+    "/sessions/{session_id}",
+    status_code=204,
+    summary="Close a session",
+    responses=error_responses(404, 503),
+)
+def delete_session(session_id: str, state: State) -> Response:
+    """Stop the session's loop and free its slot."""
+    if not state.sessions.close(session_id, "closed by the client"):
+        raise HTTPException(404, f"no session {session_id!r}")
+    return Response(status_code=204)
+
+
+@router.post(
+    "/sessions/{session_id}/replay",
+    status_code=202,
+    response_model=SessionOut,
+    summary="Replay a recording in a browser's game",
+    responses=error_responses(400, 404, 409, 413, 422, 503),
+)
+def replay(session_id: str, body: ReplayRequest, state: State) -> dict[str, Any]:
+    """Start replaying a recording in real time, as the page's Play button does."""
+    session = _session(state, session_id)
+    if session.kind != "viewer":
+        raise HTTPException(409, "an API session is played through its WebSocket")
+    try:
+        recording = state.catalogue.get(body.recording).read()
+    except ValueError as exc:
+        raise HTTPException(404, str(exc)) from None
+    fraction = body.occluded_fraction if body.occlusion != "none" else 0.0
+    session.play(recording, Condition(body.occlusion, fraction, body.speed))
+    return session.info()
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _position(value: Any, what: str) -> np.ndarray:
+    if (
+        not isinstance(value, list)
+        or len(value) != 3
+        or not all(_finite(c) and abs(c) <= MAX_COORDINATE for c in value)
+    ):
+        raise ValueError(
+            f"{what} must be [x, y, z]: finite numbers within ±{MAX_COORDINATE:g} m, got {value!r}"
+        )
+    return np.asarray(value, dtype=float)
+
+
+def parse_sample(t: Any, wrist: Any) -> tuple[float, np.ndarray | None]:
+    """Validate one streamed sample; ValueError with a clear message."""
+    if not _finite(t) or abs(t) > MAX_TIME:
+        raise ValueError(f"t must be a finite number within ±{MAX_TIME:g} s, got {t!r}")
+    if wrist is None:
+        return float(t), None
+    return float(t), _position(wrist, "wrist")
+
+
+_KEYS = {
+    "sample": {"type", "t", "wrist"},
+    "samples": {"type", "t", "wrist"},
+    "start": {"type", "name", "label", "objects"},
+    "end": {"type", "realtime"},
+    "threshold": {"type", "value"},
+}
+
+
+def parse_message(msg: Any, limits: Limits | None = None) -> list[tuple[Any, ...]]:
+    """The session inputs one WebSocket message stands for; ValueError naming the problem.
+
+    ``limits`` (the app's) also bounds a ``samples`` message and checks a
+    ``start`` label against the models' actions and objects.
+    """
+    if not isinstance(msg, dict):
+        raise ValueError("each message must be a JSON object")
+    kind = msg.get("type", "sample")
+    if kind not in _KEYS:
+        raise ValueError(f"unknown message type {kind!r}; known: {sorted(_KEYS)}")
+    extra = sorted(set(msg) - _KEYS[kind])
+    if extra:
+        raise ValueError(f"unknown fields {extra} in a {kind!r} message")
+    if kind == "sample":
+        if "t" not in msg or "wrist" not in msg:
+            raise ValueError('a sample needs "t" and "wrist"')
+        return [("sample", *parse_sample(msg["t"], msg["wrist"]))]
+    if kind == "samples":
+        ts, ws = msg.get("t"), msg.get("wrist")
+        if not isinstance(ts, list) or not isinstance(ws, list) or len(ts) != len(ws):
+            raise ValueError('"samples" needs lists "t" and "wrist" of the same length')
+        if limits is not None and len(ts) > limits.max_samples:
+            raise ValueError(f'"samples" holds {len(ts)} samples; at most {limits.max_samples}')
+        return [("sample", *parse_sample(t, w)) for t, w in zip(ts, ws, strict=True)]
+    if kind == "start":
+        name, label = msg.get("name", "stream"), msg.get("label")
+        if not isinstance(name, str) or len(name) > 200:
+            raise ValueError('"name" must be a string of at most 200 characters')
+        if not (label is None or isinstance(label, str)):
+            raise ValueError('"label" must be a string such as "R(LO)", or null')
+        if label is not None and limits is not None:
+            known = hypothesis_labels(limits.actions, limits.objects)
+            if label not in known:
+                raise ValueError(f"unknown label {label!r}; known: {known}")
+        objects = msg.get("objects")
+        if objects is not None:
+            if not isinstance(objects, dict) or set(objects) != {"LO", "RO"}:
+                raise ValueError('"objects" must map LO and RO to [x, y, z]')
+            objects = {key: _position(value, f"object {key}") for key, value in objects.items()}
+            if not objects["LO"][1] < objects["RO"][1]:
+                raise ValueError("LO must be on the actor's left of RO (smaller y)")
+        return [("start", name, label, objects)]
+    if kind == "end":
+        realtime = msg.get("realtime", True)
+        if not isinstance(realtime, bool):
+            raise ValueError(f'"realtime" must be true or false, got {realtime!r}')
+        return [("end", realtime)]
+    threshold: Any = msg.get("value")
+    if not _finite(threshold) or not 1 <= threshold <= 1e6:
+        raise ValueError(f"threshold must be a number in [1, 1e6], got {threshold!r}")
+    return [("threshold", float(threshold))]
+
+
+class StreamCheck:
+    """The time stamps of one streamed observation: increasing, within the limits.
+
+    An observation begins with the connection, a ``start`` or an ``end``.
+    """
+
+    def __init__(self, limits: Limits) -> None:
+        self.limits = limits
+        self.first: float | None = None
+        self.last: float | None = None
+        self.count = 0
+
+    def restart(self) -> None:
+        """A new observation begins."""
+        self.first = self.last = None
+        self.count = 0
+
+    def check(self, t: float) -> None:
+        """Accept the sample at ``t`` or raise ValueError (the sample is then dropped)."""
+        if self.last is not None and not t > self.last:
+            raise ValueError(f"t must increase: got {t} after {self.last}; sample dropped")
+        if self.count >= self.limits.max_samples:
+            raise ValueError(
+                f"the observation has {self.count} samples, the most allowed; send "
+                '{"type": "start"} to begin a new one'
+            )
+        if self.first is not None and t - self.first > self.limits.max_duration_s:
+            raise ValueError(
+                f"the observation would span {t - self.first:g} s, more than "
+                f'{self.limits.max_duration_s:g} s; send {{"type": "start"}} to begin a new one'
+            )
+        if self.first is None:
+            self.first = t
+        self.last = t
+        self.count += 1
+
+
+@router.websocket("/sessions/{session_id}/ws")
+async def session_socket(websocket: WebSocket, session_id: str) -> None:
+    """Stream marker samples in, receive the game's events out (see the module's docstring)."""
+    state = get_ws_state(websocket)
+    try:
+        session = state.sessions.get(session_id)
+    except KeyError:
+        await websocket.close(code=4404, reason=f"no session {session_id!r}")
+        return
+    if session.kind != "api":
+        await websocket.close(code=4409, reason="a browser's session is played in the browser")
+        return
+    if session_id in state.sockets:
+        await websocket.close(code=4409, reason="the session is already driven by a connection")
+        return
+    state.sockets.add(session_id)
+    try:
+        await _drive(websocket, state, session_id, session)
+    finally:
+        state.sockets.discard(session_id)
+
+
+async def _drive(websocket: WebSocket, state: AppState, session_id: str, session: Session) -> None:
+    """Relay one connection's messages to its session and the session's events back."""
+    await websocket.accept()
+    loop = asyncio.get_running_loop()
+    outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+
+    def deliver(event: dict[str, Any]) -> None:
+        loop.call_soon_threadsafe(outbox.put_nowait, event)
+
+    unsubscribe = session.subscribe(deliver)
+
+    async def send() -> None:
+        while True:
+            event = await outbox.get()
+            await websocket.send_text(json.dumps(event, separators=(",", ":")))
+            if event.get("type") == "closed":
+                await websocket.close(code=1000, reason=str(event.get("reason", ""))[:120])
+                return
+
+    stream = StreamCheck(state.limits)
+
+    async def receive() -> None:
+        while True:
+            text = await websocket.receive_text()
+            try:
+                items = parse_message(json.loads(text), state.limits)
+            except (ValueError, json.JSONDecodeError) as exc:
+                outbox.put_nowait({"type": "error", "message": str(exc)})
+                continue
+            accepted = []
+            for item in items:
+                if item[0] == "sample":
+                    try:
+                        stream.check(item[1])
+                    except ValueError as exc:
+                        outbox.put_nowait({"type": "error", "message": str(exc)})
+                        continue
+                elif item[0] in ("start", "end"):
+                    stream.restart()
+                accepted.append(item)
+            for item in accepted:
+                while not session.put_nowait(item):
+                    if session.closed:
+                        return
+                    await asyncio.sleep(0.002)
+
+    tasks = [asyncio.create_task(send()), asyncio.create_task(receive())]
+    try:
+        done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+        for task in done:
+            exc = task.exception()
+            if exc is not None and not isinstance(exc, WebSocketDisconnect):
+                raise exc
+    finally:
+        unsubscribe()
+        for task in tasks:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        # The headless client's game ends with its connection, as a browser's does.
+        await asyncio.to_thread(state.sessions.close, session_id, "client disconnected")

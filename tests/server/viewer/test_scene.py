@@ -1,0 +1,101 @@
+"""The scene adapter's geometry and colours (the browser test drives the rest)."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from server.robot.robot import Robot
+from server.viewer.scene import decimate, hypothesis_colour, moved_links, scene_geometry
+
+
+def test_decimation_keeps_the_shape_with_fewer_triangles():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    v, f = decimate(np.asarray(sphere.vertices), np.asarray(sphere.faces), cell=0.01)
+    assert 0 < len(f) < len(sphere.faces) / 10
+    assert f.max() < len(v)
+    assert np.all(f[:, 0] != f[:, 1]) and np.all(f[:, 1] != f[:, 2])
+    radii = np.linalg.norm(v, axis=1)
+    assert np.all(radii <= 0.05 + 1e-9) and np.all(radii > 0.05 - 0.01)
+    same_v, same_f = decimate(np.asarray(sphere.vertices), np.asarray(sphere.faces), cell=1e-6)
+    assert len(same_f) == len(sphere.faces)
+
+
+def test_scene_geometry_covers_every_robot_link():
+    robot = Robot()
+    parts = scene_geometry(robot.model)
+    bodies = {p.body for p in parts}
+    assert set(robot.kinematic_state().link_names) <= bodies | {"torso_1"}
+    assert "world" in bodies  # table, stands, objects, the fixed legs
+    assert {"l_eyelid", "r_eyelid", "head"} <= bodies
+    faces = sum(len(p.faces) for p in parts)
+    raw = int(robot.model.mesh_facenum.sum())
+    assert 10_000 < faces < raw
+    for p in parts:
+        assert p.vertices.dtype == np.float32 and p.faces.dtype == np.uint32
+        assert p.faces.max() < len(p.vertices)
+        assert all(0 <= c <= 255 for c in p.colour)
+
+
+def test_moved_links_is_allclose_per_link():
+    rng = np.random.default_rng(3)
+    n = 400
+    p0, q0 = rng.normal(size=(n, 3)), rng.normal(size=(n, 4))
+    # steps either side of the tolerance (atol 1e-5 + rtol 1e-5 * |new|), zeros, and NaN
+    scale = rng.choice([0.0, 1e-7, 5e-6, 1.5e-5, 1e-3], size=(n, 1))
+    p1 = p0 + scale * rng.normal(size=(n, 3))
+    q1 = q0 + rng.choice([0.0, 1e-7, 1e-4], size=(n, 1)) * rng.normal(size=(n, 4))
+    p1[5, 1] = np.nan
+    q1[7, 0] = np.nan
+    expected = np.array(
+        [
+            not (np.allclose(p0[i], p1[i], atol=1e-5) and np.allclose(q0[i], q1[i], atol=1e-5))
+            for i in range(n)
+        ]
+    )
+    got = moved_links(p0, q0, p1, q1)
+    assert got.dtype == bool and got.shape == (n,)
+    np.testing.assert_array_equal(got, expected)
+    assert 50 < expected.sum() < n - 50  # both kinds well represented
+    assert not moved_links(p0, q0, p0.copy(), q0.copy()).any()
+
+
+def test_hypothesis_colours_are_distinct():
+    labels = [f"{a}({o})" for a in "LRTB" for o in ("LO", "RO")]
+    colours = [hypothesis_colour(label) for label in labels]
+    assert len(set(colours)) == 8
+    assert all(
+        sum(c_ro) > sum(c_lo) for c_lo, c_ro in zip(colours[::2], colours[1::2], strict=True)
+    )
+
+
+def test_a_viewer_leaving_while_its_game_is_built_leaves_no_session(client, monkeypatch):
+    import threading
+    import types
+
+    import server.viewer.scene as scene_module
+    from server.viewer.scene import SceneServer
+
+    state = client.app.state.clp
+    building, release = threading.Event(), threading.Event()
+
+    class SlowView:  # stands in for ClientView: building it takes a while
+        def __init__(self, client, session, catalogue, settings):
+            self.session = session
+            building.set()
+            release.wait(10)
+
+        def close(self, reason, notify=True):
+            pass
+
+    monkeypatch.setattr(scene_module, "ClientView", SlowView)
+    scene = SceneServer(state.settings, state.sessions, state.catalogue)
+    viewer = types.SimpleNamespace(client_id=7)
+    connect = threading.Thread(target=scene._connect, args=(viewer,))
+    connect.start()
+    assert building.wait(10)
+    assert len(state.sessions) == 1
+    scene._disconnect(viewer)  # the page is gone before its view exists
+    release.set()
+    connect.join(10)
+    assert len(state.sessions) == 0 and scene.views() == []
