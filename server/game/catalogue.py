@@ -4,6 +4,8 @@ Only the manifests are read up front (names and labels, documented in
 ``docs/recordings.md``); a recording's CSV is read when it is played, with
 :func:`clp.recordings.read_recording`. Uploaded recordings live in a
 :class:`server.game.uploads.UploadStore`, listed under the data set ``uploads``.
+The catalogue sees the store only as :class:`UploadedRecordings`, so the
+dependency runs one way: ``uploads`` → ``catalogue``.
 """
 
 from __future__ import annotations
@@ -12,12 +14,9 @@ import json
 import logging
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from clp.recordings import MANIFEST, Recording, format_label, parse_recording, read_recording
-
-if TYPE_CHECKING:
-    from server.game.uploads import UploadStore
 
 logger = logging.getLogger(__name__)
 
@@ -61,6 +60,20 @@ class CatalogueEntry:
         )
 
 
+class UploadedRecordings(Protocol):
+    """What the catalogue reads of an upload store (:class:`server.game.uploads.UploadStore`)."""
+
+    def list(self) -> list[CatalogueEntry]:
+        """Every stored recording, in name order."""
+        ...
+
+    def get(self, name: str) -> CatalogueEntry:
+        """The recording ``name`` (without ``uploads/``); ValueError if unknown."""
+        ...
+
+    def __len__(self) -> int: ...
+
+
 class Catalogue:
     """Every data set found under a folder (one level of nesting or the folder itself).
 
@@ -69,7 +82,7 @@ class Catalogue:
     call, so an upload is replayable at once.
     """
 
-    def __init__(self, root: Path, uploads: UploadStore | None = None) -> None:
+    def __init__(self, root: Path, uploads: UploadedRecordings | None = None) -> None:
         self.root = Path(root)
         self.uploads = uploads
         self.entries: dict[str, CatalogueEntry] = {}

@@ -43,7 +43,7 @@ from server.game.actors import DragActor
 from server.game.catalogue import UPLOADS, Catalogue, CatalogueEntry
 from server.game.game import Event, GameSnapshot
 from server.game.sessions import Session, SessionManager, SessionsFull, log_tag
-from server.game.uploads import UPLOAD_SPLIT
+from server.game.uploads import UPLOAD_SPLIT, UploadStore
 from server.settings import Settings
 
 Array = NDArray[np.float64]
@@ -409,7 +409,7 @@ class ClientView:
         f = self.upload.value
         store = self.catalogue.uploads
         try:
-            if store is None:
+            if not isinstance(store, UploadStore):
                 raise ValueError("this server keeps no uploads")
             entry = store.save(f.name, f.content)
         except ValueError as exc:
@@ -436,7 +436,7 @@ class ClientView:
 
     def _on_remove(self) -> None:
         name, store = self._selected_upload(), self.catalogue.uploads
-        if name is None or store is None:
+        if name is None or not isinstance(store, UploadStore):
             return
         try:
             store.delete(name)

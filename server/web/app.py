@@ -98,11 +98,13 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         )
         catalogue = Catalogue(settings.recordings_dir, uploads)
         state = AppState(settings, ms, manager, catalogue, uploads=uploads)
+        scene = None
         if settings.scene:
             from server.viewer.scene import SceneServer
 
-            state.scene = SceneServer(settings, manager, catalogue)
-            state.scene.start()
+            scene = SceneServer(settings, manager, catalogue)
+            scene.start()
+            state.scene = scene
         if settings.recognize_workers > 0:
             state.workers = await RecognitionWorkers.start(
                 ms, settings.recognize_workers, state.limits, settings.recognize_timeout_s
@@ -125,8 +127,8 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             gc.unfreeze()
             sys.setswitchinterval(switch_interval)
             manager.close_all()
-            if state.scene is not None:
-                state.scene.stop()
+            if scene is not None:
+                scene.stop()
             if state.workers is not None:
                 state.workers.close()
             app.state.clp = None

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import Annotated, Protocol
 
 from fastapi import Depends, HTTPException, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
@@ -13,9 +13,23 @@ from server.game.catalogue import Catalogue
 from server.game.sessions import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
-from server.viewer.scene import SceneServer
 from server.web.schemas import Limits
 from server.web.workers import RecognitionWorkers, request_limits
+
+
+class Scene(Protocol):
+    """What the routes read of the 3-D scene (:class:`server.viewer.scene.SceneServer`),
+    so that no router imports viser."""
+
+    @property
+    def server(self) -> object | None:
+        """The running viser server; None before it starts or after it stops."""
+        ...
+
+    @property
+    def port(self) -> int:
+        """The port viser serves on (the app relays ``/viser`` to it)."""
+        ...
 
 
 @dataclass
@@ -26,7 +40,7 @@ class AppState:
     model_set: ModelSet
     sessions: SessionManager
     catalogue: Catalogue
-    scene: SceneServer | None = None
+    scene: Scene | None = None
     workers: RecognitionWorkers | None = None
     uploads: UploadStore | None = None
     sockets: set[str] = field(default_factory=set)
