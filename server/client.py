@@ -29,6 +29,8 @@ from websockets.sync.client import connect
 
 from clp.recordings import MANIFEST, Recording, read_recording
 from server.game.catalogue import label_from_name
+from server.game.events import Closed, CycleEnded, Error, GameEvent, Ready, parse_event
+from server.game.messages import ClientMessage, End, Sample, Start
 
 
 @dataclass(frozen=True)
@@ -181,14 +183,14 @@ class GameClient:
         self.ws = connect(
             f"{ws_url}/api/sessions/{self.session_id}/ws", open_timeout=timeout, max_size=None
         )
-        self._events: queue.Queue[dict[str, Any] | None] = queue.Queue()
+        self._events: queue.Queue[GameEvent | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
     def _read(self) -> None:
         try:
             for message in self.ws:
-                self._events.put(json.loads(message))
+                self._events.put(parse_event(message))
         except Exception:  # the connection closed
             pass
         finally:
@@ -196,20 +198,20 @@ class GameClient:
 
     def play(self, recording: Recording, realtime: bool = True) -> PlayResult:
         """Stream one recording and wait until the robot is back at rest."""
-        objects = {o: recording.object_position(o).tolist() for o in ("LO", "RO")}
+        lo, ro = (tuple(recording.object_position(o).tolist()) for o in ("LO", "RO"))
         label = recording.label if recording.action is not None else None
         t_start = time.perf_counter()
-        self._send({"type": "start", "name": recording.name, "label": label, "objects": objects})
+        self._send(Start(name=recording.name, label=label, objects={"LO": lo, "RO": ro}))
         t0 = float(recording.t[0])
         for t, w in zip(recording.t.tolist(), recording.wrist, strict=True):
             if realtime:
                 wait = t_start + (t - t0) - time.perf_counter()
                 if wait > 0:
                     time.sleep(wait)
-            self._send({"t": t, "wrist": None if np.isnan(w).any() else w.tolist()})
-        self._send({"type": "end", "realtime": realtime})
+            self._send(Sample(t=t, wrist=None if np.isnan(w).any() else tuple(w.tolist())))
+        self._send(End(realtime=realtime))
         counts: dict[str, int] = {}
-        cycle: dict[str, Any] | None = None
+        cycle: CycleEnded | None = None
         errors: list[str] = []
         while True:
             try:
@@ -218,37 +220,36 @@ class GameClient:
                 raise TimeoutError(f"{recording.name}: no answer from the server") from None
             if event is None:
                 raise ConnectionError(f"{recording.name}: the server closed the connection")
-            kind = event.get("type", "?")
-            counts[kind] = counts.get(kind, 0) + 1
-            if kind == "cycle":
+            counts[event.type] = counts.get(event.type, 0) + 1
+            if isinstance(event, CycleEnded):
                 cycle = event
-            elif kind == "error":
-                errors.append(event.get("message", ""))
-            elif kind == "closed":
-                raise ConnectionError(f"session closed: {event.get('reason')}")
-            elif kind == "ready":
+            elif isinstance(event, Error):
+                errors.append(event.message)
+            elif isinstance(event, Closed):
+                raise ConnectionError(f"session closed: {event.reason}")
+            elif isinstance(event, Ready):
                 break
         if cycle is None:
             raise RuntimeError(f"{recording.name}: the server reported no cycle ({errors})")
         return PlayResult(
             name=recording.name,
-            truth=cycle["truth"],
-            decision=cycle["decision"],
-            decision_t=cycle["decision_t"],
-            fraction=cycle["fraction"],
-            late=bool(cycle["late"]),
-            correct=bool(cycle["correct"]),
-            blinked=bool(cycle["blinked"]),
-            counter_action=cycle["counter_action"],
-            arm=cycle["arm"],
-            reach_error=cycle["reach_error"],
-            reach_time=cycle["reach_time"],
+            truth=cycle.truth,
+            decision=cycle.decision,
+            decision_t=cycle.decision_t,
+            fraction=cycle.fraction,
+            late=cycle.late,
+            correct=cycle.correct,
+            blinked=cycle.blinked,
+            counter_action=cycle.counter_action,
+            arm=cycle.arm,
+            reach_error=cycle.reach_error,
+            reach_time=cycle.reach_time,
             wall_s=time.perf_counter() - t_start,
             events=counts,
         )
 
-    def _send(self, message: dict[str, Any]) -> None:
-        self.ws.send(json.dumps(message, separators=(",", ":")))
+    def _send(self, message: ClientMessage) -> None:
+        self.ws.send(json.dumps(message.to_wire(), separators=(",", ":")))
 
     def close(self) -> None:
         """Close the WebSocket (the server then closes the session)."""

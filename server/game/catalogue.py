@@ -151,7 +151,7 @@ def parse_uploaded(content: bytes, filename: str) -> Recording:
 
 def label_from_name(stem: str) -> tuple[str | None, str | None]:
     """(action, object) from a protocol-style file name ``<A>_<OBJ>_...``, else (None, None)."""
-    parts = stem.split("_")
-    if len(parts) >= 2 and parts[0] in ("L", "R", "T", "B") and parts[1] in ("LO", "RO"):
-        return parts[0], parts[1]
+    match stem.split("_"):
+        case [("L" | "R" | "T" | "B") as action, ("LO" | "RO") as obj, *_]:
+            return action, obj
     return None, None

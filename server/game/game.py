@@ -42,11 +42,22 @@ from clp.evaluation import (
 )
 from clp.learning import ModelSet
 from clp.recognition import Decision, OnlineRecognizer, RecognitionConfig
+from server.game.events import (
+    Blink,
+    CounterActionStarted,
+    CycleEnded,
+    DecisionMade,
+    Fault,
+    GameEvent,
+    GameState,
+    Onset,
+    PhaseChange,
+    ScoreOut,
+)
 from server.robot.controller import counter_action
 from server.robot.robot import KinematicState, Robot
 
 Array = NDArray[np.float64]
-Event = dict[str, Any]
 
 logger = logging.getLogger(__name__)
 
@@ -302,7 +313,7 @@ class Game:
         label: str | None = None,
         bounds: tuple[float, float] | None = None,
         auto_end: bool = False,
-    ) -> list[Event]:
+    ) -> list[GameEvent]:
         """A new observation starts (a replay or a stream): close the current one.
 
         Args:
@@ -313,7 +324,7 @@ class Game:
             auto_end: end cycles when the hand stops (a dragged marker); otherwise
                 only :meth:`actor_done` ends them, as the end of a recording does.
         """
-        events: list[Event] = []
+        events: list[GameEvent] = []
         if self.robot.phase == "acting":
             self.robot.actor_left()
         if self.phase != "waiting" or self._times:
@@ -353,9 +364,9 @@ class Game:
 
     # ---- the 100-Hz interface ----------------------------------------------------
 
-    def observe(self, t: float, wrist: Array | None) -> list[Event]:
+    def observe(self, t: float, wrist: Array | None) -> list[GameEvent]:
         """One marker sample: time stamp (s) and wrist position (3,) or None if not seen."""
-        events: list[Event] = []
+        events: list[GameEvent] = []
         x = None if wrist is None else np.asarray(wrist, dtype=float)
         if x is not None and np.isnan(x).any():
             x = None
@@ -373,7 +384,7 @@ class Game:
         self._signals = out.signals
         if out.started and not was_started:
             self.phase = "observing"
-            events.append({"type": "onset", "t": float(t)})
+            events.append(Onset(t=float(t)))
             events.append(self._phase_event())
         if out.started:
             self._extend_simulation(float(t))
@@ -384,13 +395,13 @@ class Game:
             events += self._on_decision(out.decision)
         return events
 
-    def step(self) -> list[Event]:
+    def step(self) -> list[GameEvent]:
         """One control tick of the robot, then the cycle's bookkeeping.
 
-        On a simulation fault the robot is reset first and the events start with
-        ``{"type": "fault", "reason", "robot_t", "resets"}`` (see the module docstring).
+        On a simulation fault the robot is reset first and the events start with a
+        :class:`~server.game.events.Fault` (see the module docstring).
         """
-        events: list[Event] = []
+        events: list[GameEvent] = []
         robot_phase = self.robot.phase
         t = self.robot.time
         error: Exception | None = None
@@ -416,11 +427,11 @@ class Game:
                 events += self._finish()
         elif self.phase == "observing" and (self._actor_done or self._movement_over):
             events += self._finish()
-        if self.robot.phase != robot_phase and not (events and events[-1]["type"] == "phase"):
+        if self.robot.phase != robot_phase and not (events and isinstance(events[-1], PhaseChange)):
             events.append(self._phase_event())
         return events
 
-    def actor_done(self) -> list[Event]:
+    def actor_done(self) -> list[GameEvent]:
         """The actor finished (a replay or a stream ended): close the cycle when possible."""
         self._actor_done = True
         if self.phase == "waiting" and self._times:
@@ -449,16 +460,11 @@ class Game:
 
     # ---- internals ---------------------------------------------------------------
 
-    def _recover(self, reason: str, t: float, error: Exception | None) -> Event:
+    def _recover(self, reason: str, t: float, error: Exception | None) -> Fault:
         self.sim_resets += 1
         self.last_fault = SimulationFault(reason, t, self.sim_resets, error)
         self.robot.reset(time=t + self.robot.config.dt)
-        return {
-            "type": "fault",
-            "reason": reason,
-            "robot_t": t,
-            "resets": self.sim_resets,
-        }
+        return Fault(reason=reason, robot_t=t, resets=self.sim_resets)
 
     def _extend_simulation(self, t: float) -> None:
         cfg = self.config
@@ -491,18 +497,16 @@ class Game:
         if self._still_since is None:
             self._movement_over = False
 
-    def _on_decision(self, d: Decision) -> list[Event]:
+    def _on_decision(self, d: Decision) -> list[GameEvent]:
         self._decision = d
         self.phase = "decided"
         if self._bounds is not None:
             onset, end = self._bounds
             self._decision_fraction = decision_fraction(d.t, onset, end)
-        events: list[Event] = [
-            {
-                "type": "decision",
-                **decision_summary(d, self._decision_fraction),
-                "signals": d.signals.tolist(),
-            },
+        events: list[GameEvent] = [
+            DecisionMade(
+                **decision_summary(d, self._decision_fraction), signals=d.signals.tolist()
+            ),
             self._phase_event(),
         ]
         if d.object in ("LO", "RO") and self.robot.decide(d.action, d.object):
@@ -511,15 +515,14 @@ class Game:
             self._counter = counter_action(d.action)
             self._arm = self.robot.acting_side
             goal = self.robot.goal
-            events.append({"type": "blink", "t": d.t, "robot_t": self.robot.time})
+            events.append(Blink(t=d.t, robot_t=self.robot.time))
             events.append(
-                {
-                    "type": "counter_action",
-                    "action": self._counter,
-                    "against": d.label,
-                    "arm": self._arm,
-                    "goal": None if goal is None else goal.tolist(),
-                }
+                CounterActionStarted(
+                    action=self._counter,
+                    against=d.label,
+                    arm=self._arm,
+                    goal=None if goal is None else goal.tolist(),
+                )
             )
         else:
             logger.info("decision %s not acted on (robot %s)", d.label, self.robot.phase)
@@ -563,7 +566,7 @@ class Game:
         x = np.stack([np.full(3, np.nan) if s is None else s for s in self._samples])
         return movement_fraction(t, x, self.model_set, d.t)
 
-    def _finish(self) -> list[Event]:
+    def _finish(self) -> list[GameEvent]:
         truth, source = self._truth()
         d = self._decision
         cycle = CycleResult(
@@ -588,32 +591,26 @@ class Game:
         )
         self._new_cycle(self._name, None, None, self._auto_end)
         return [
-            {"type": "cycle", **cycle.to_dict(), "score": self.score.to_dict()},
+            CycleEnded(**cycle.to_dict(), score=ScoreOut(**self.score.to_dict())),
             self._phase_event(),
         ]
 
-    def _phase_event(self) -> Event:
-        return {
-            "type": "phase",
-            "phase": self.phase,
-            "robot_phase": self.robot.phase,
-            "robot_t": self.robot.time,
-        }
+    def _phase_event(self) -> PhaseChange:
+        return PhaseChange(phase=self.phase, robot_phase=self.robot.phase, robot_t=self.robot.time)
 
-    def state_event(self) -> Event:
+    def state_event(self) -> GameState:
         """The periodic state message of the WebSocket."""
         hands = self.robot.hand_positions
-        return {
-            "type": "state",
-            "t": self._times[-1] if self._times else None,
-            "robot_t": self.robot.time,
-            "phase": self.phase,
-            "robot_phase": self.robot.phase,
-            "signals": self._signals.tolist(),
-            "eyelid_open": self.robot.eyelid_open,
-            "hands": {k: v.tolist() for k, v in hands.items()},
-            "wrist": None if self.wrist is None else self.wrist.tolist(),
-        }
+        return GameState(
+            t=self._times[-1] if self._times else None,
+            robot_t=self.robot.time,
+            phase=self.phase,
+            robot_phase=self.robot.phase,
+            signals=self._signals.tolist(),
+            eyelid_open=self.robot.eyelid_open,
+            hands={k: v.tolist() for k, v in hands.items()},
+            wrist=None if self.wrist is None else self.wrist.tolist(),
+        )
 
     def _visuals(self) -> tuple[Array, Array, Array, Decision | None]:
         seen = np.asarray(self._seen) if self._seen else np.zeros((0, 3))

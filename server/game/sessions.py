@@ -1,6 +1,6 @@
 """Game sessions: one game per player, each with its own simulation, recognizer and actor.
 
-A :class:`Session` owns a :class:`~server.game.Game` (recognizer + robot) and a
+A :class:`Session` owns a :class:`~server.game.game.Game` (recognizer + robot) and a
 thread that drives it; nothing else touches the game, so sessions are
 isolated from each other and from the uvicorn event loop. Other threads talk
 to a session through :meth:`Session.post` (a command run between two ticks)
@@ -47,13 +47,15 @@ from clp.evaluation import Condition, decision_summary
 from clp.learning import ModelSet
 from clp.recordings import Recording, parse_label
 from server.game.actors import DragActor, IdleActor, ReplayActor
-from server.game.game import Event, Game, GameSnapshot, SimulationFault
+from server.game.events import ActorStarted, Closed, Error, GameEvent, Ready
+from server.game.game import Game, GameSnapshot, SimulationFault
+from server.game.messages import End, Sample, SessionInput, Start, Threshold
 from server.robot.robot import Robot
 from server.robot.scene import SceneLayout, scene_model
 from server.settings import Settings
 
 Array = NDArray[np.float64]
-Subscriber = Callable[[Event], None]
+Subscriber = Callable[[GameEvent], None]
 
 logger = logging.getLogger(__name__)
 
@@ -201,7 +203,7 @@ class Session:
         self.stats = LoopStats()
         self.closed_reason: str | None = None
         self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
-        self._input: queue.Queue[tuple[Any, ...]] = queue.Queue(maxsize=2048)
+        self._input: queue.Queue[SessionInput] = queue.Queue(maxsize=2048)
         self._subscribers: list[Subscriber] = []
         self._sub_lock = threading.Lock()
         self._stop = threading.Event()
@@ -231,7 +233,7 @@ class Session:
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout)
-        self._emit([{"type": "closed", "reason": self.closed_reason}])
+        self._emit([Closed(reason=self.closed_reason)])
 
     @property
     def closed(self) -> bool:
@@ -311,7 +313,7 @@ class Session:
             actor.start = self._clock
             self.actor = actor
             self._emit(self.game.start_cycle(actor.name, actor.label, actor.bounds))
-            self._emit([{"type": "actor", "actor": "replay", "name": actor.name}])
+            self._emit([ActorStarted(actor="replay", name=actor.name)])
 
         self.post(start)
 
@@ -323,7 +325,7 @@ class Session:
         def start() -> None:
             self.actor = actor
             self._emit(self.game.start_cycle("drag", None, None, auto_end=True))
-            self._emit([{"type": "actor", "actor": "drag", "name": "drag"}])
+            self._emit([ActorStarted(actor="drag", name="drag")])
 
         self.post(start)
         return actor
@@ -356,7 +358,7 @@ class Session:
 
     # ---- streamed input (api sessions) -------------------------------------------
 
-    def put_nowait(self, item: tuple[Any, ...]) -> bool:
+    def put_nowait(self, item: SessionInput) -> bool:
         """Queue a streamed message; False when the queue is full (back-pressure)."""
         try:
             self._input.put_nowait(item)
@@ -367,7 +369,7 @@ class Session:
 
     # ---- the loops ---------------------------------------------------------------
 
-    def _emit(self, events: list[Event]) -> None:
+    def _emit(self, events: list[GameEvent]) -> None:
         if not events:
             return
         with self._sub_lock:
@@ -389,9 +391,9 @@ class Session:
                 command()
             except Exception as exc:
                 logger.exception("session %s: command failed", log_tag(self.id))
-                self._emit([{"type": "error", "message": str(exc)}])
+                self._emit([Error(message=str(exc))])
 
-    def _step(self) -> list[Event]:
+    def _step(self) -> list[GameEvent]:
         """One robot tick of the game, and what a simulation fault means for the session."""
         events = self.game.step()
         if self.game.sim_resets != self._resets_seen and self.game.last_fault is not None:
@@ -399,7 +401,7 @@ class Session:
             events += self._on_fault(self.game.last_fault)
         return events
 
-    def _on_fault(self, fault: SimulationFault) -> list[Event]:
+    def _on_fault(self, fault: SimulationFault) -> list[GameEvent]:
         logger.warning(
             "session %s simulation reset: %s (reset %d, robot t = %.2f s)",
             log_tag(self.id),
@@ -421,12 +423,12 @@ class Session:
             if self.closed_reason is None:
                 self.closed_reason = reason
             self._stop.set()  # the manager's reaper closes it, with this reason
-            return [{"type": "error", "message": reason}]
+            return [Error(message=reason)]
         return []
 
     def _tick(self) -> None:
         self._run_commands()
-        events: list[Event] = []
+        events: list[GameEvent] = []
         for t, x in self.actor.samples(self._clock):
             events += self.game.observe(t, x)
         if self.actor.done:
@@ -470,7 +472,7 @@ class Session:
             logger.exception("session %s: the game loop failed", log_tag(self.id))
             self.closed_reason = f"error: {exc}"
             self._stop.set()
-            self._emit([{"type": "error", "message": str(exc)}])
+            self._emit([Error(message=str(exc))])
 
     def _run_streamed(self) -> None:
         try:
@@ -485,17 +487,16 @@ class Session:
             logger.exception("session %s: the game loop failed", log_tag(self.id))
             self.closed_reason = f"error: {exc}"
             self._stop.set()
-            self._emit([{"type": "error", "message": str(exc)}])
+            self._emit([Error(message=str(exc))])
 
-    def _handle(self, item: tuple[Any, ...]) -> None:
-        kind = item[0]
+    def _handle(self, item: SessionInput) -> None:
         game = self.game
-        if kind == "sample":
-            _, t, x = item
+        if isinstance(item, Sample):
+            x = None if item.wrist is None else np.asarray(item.wrist, dtype=float)
             try:
-                events = game.observe(t, x)
+                events = game.observe(item.t, x)
             except ValueError as exc:
-                self._emit([{"type": "error", "message": str(exc)}])
+                self._emit([Error(message=str(exc))])
                 return
             events += self._step()
             self.stats.ticks += 1
@@ -503,25 +504,26 @@ class Session:
             if self._streamed % self.events_every == 0:
                 events.append(game.state_event())
             self._emit(events)
-        elif kind == "start":
-            _, name, label, objects = item
+        elif isinstance(item, Start):
             self._streamed = 0
-            events = game.start_cycle(name, label)
-            if objects is not None:
+            events = game.start_cycle(item.name, item.label)
+            if item.objects is not None:
+                objects: dict[str, Array] = {
+                    k: np.asarray(v, dtype=np.float64) for k, v in item.objects.items()
+                }
                 try:
                     game.set_objects(objects)
                 except ValueError as exc:
-                    events.append({"type": "error", "message": str(exc)})
+                    events.append(Error(message=str(exc)))
             self._emit(events)
-        elif kind == "end":
-            _, realtime = item
+        elif isinstance(item, End):
             self._emit(game.actor_done())
-            self._settle(realtime)
-            self._emit([game.state_event(), {"type": "ready", "robot_t": game.robot.time}])
-        elif kind == "threshold":
-            game.set_threshold(item[1])
+            self._settle(item.realtime)
+            self._emit([game.state_event(), Ready(robot_t=game.robot.time)])
+        elif isinstance(item, Threshold):
+            game.set_threshold(item.value)
         else:
-            self._emit([{"type": "error", "message": f"unknown message {kind!r}"}])
+            self._emit([Error(message=f"unknown message {item!r}")])
 
     def _settle(self, realtime: bool, max_s: float = 15.0) -> None:
         """Step the robot until the cycle is closed and the robot is at rest."""

@@ -41,7 +41,8 @@ from clp.evaluation import Condition
 from clp.recordings import Recording, parse_label
 from server.game.actors import DragActor
 from server.game.catalogue import UPLOADS, Catalogue, CatalogueEntry
-from server.game.game import Event, GameSnapshot
+from server.game.events import Blink, CycleEnded, DecisionMade, Error, GameEvent
+from server.game.game import GameSnapshot
 from server.game.sessions import Session, SessionManager, SessionsFull, log_tag
 from server.game.uploads import UPLOAD_SPLIT, UploadStore
 from server.settings import Settings
@@ -227,7 +228,7 @@ class ClientView:
         self.session = session
         self.catalogue = catalogue
         self.settings = settings
-        self._events: deque[Event] = deque(maxlen=1000)
+        self._events: deque[GameEvent] = deque(maxlen=1000)
         self._drag: DragActor | None = None
         self._blinks = 0
         self._last_html: dict[str, str] = {}
@@ -507,30 +508,29 @@ class ClientView:
         self._set_html(self.signals_html, "signals", self._signals_html(snap.labels, snap))
         self._set_html(self.score_html, "score", self._score_html(snap))
 
-    def _drain(self) -> list[Event]:
+    def _drain(self) -> list[GameEvent]:
         out = []
         while self._events:
             out.append(self._events.popleft())
         return out
 
-    def _on_event(self, event: Event) -> None:
-        kind = event.get("type")
-        if kind == "blink":
+    def _on_event(self, event: GameEvent) -> None:
+        if isinstance(event, Blink):
             self._blinks += 1
-        elif kind == "decision":
+        elif isinstance(event, DecisionMade):
             self._decision_shown_at = time.monotonic()
-        elif kind == "cycle":
-            verdict = "right" if event["correct"] else "wrong"
-            if event["decision"] is None:
+        elif isinstance(event, CycleEnded):
+            verdict = "right" if event.correct else "wrong"
+            if event.decision is None:
                 verdict = "undecided"
-            elif event.get("late"):
+            elif event.late:
                 verdict = "late: decided after the reach had ended"
             self._message = (
-                f"Cycle {event['index']}: you did {event['truth']}, iCub recognized "
-                f"{event['decision'] or 'nothing'} — {verdict}."
+                f"Cycle {event.index}: you did {event.truth}, iCub recognized "
+                f"{event.decision or 'nothing'} — {verdict}."
             )
-        elif kind == "error":
-            self._message = f"Error: {event['message']}"
+        elif isinstance(event, Error):
+            self._message = f"Error: {event.message}"
 
     def _render_robot(self, snap: GameSnapshot) -> None:
         state = snap.robot

@@ -8,6 +8,7 @@ even when it is imported late.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 from server.settings import REPO
@@ -86,3 +87,40 @@ def test_the_catalogue_does_not_import_the_upload_store():
 def test_the_module_rules_name_existing_packages():
     names = set(server_modules())
     assert all(package in names for package in FORBIDDEN if not package.endswith("."))
+
+
+#: What crosses a boundary is a typed model, never a dict, a tuple keyed by a string,
+#: or a label parsed back from its text (``clp.recordings.parse_label`` does that).
+UNTYPED = {
+    "an event as a dict": re.compile(r"\bEvent\s*=\s*dict\b"),
+    "a tuple dispatched on its first item": re.compile(r"\w+\[0\]\s*(==|!=|in)\s*\(?\s*[\"']"),
+    "a tuple keyed by a message kind": re.compile(
+        r"\(\s*[\"'](sample|samples|start|end|threshold)[\"']\s*,"
+    ),
+    "a label parsed by slicing": re.compile(r"\blabel\w*\[\s*-?\d*\s*(:\s*-?\d*\s*)?\]"),
+    "a label split at its parenthesis": re.compile(r"\.split\(\s*[\"'][()][\"']"),
+}
+
+
+def test_no_untyped_events_messages_or_label_parsing_in_server():
+    found = [
+        f"{path.relative_to(REPO)}:{n}: {what}: {line.strip()}"
+        for path in sorted(SERVER.rglob("*.py"))
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        for what, pattern in UNTYPED.items()
+        if pattern.search(line)
+    ]
+    assert found == []
+
+
+def test_the_untyped_patterns_find_what_they_name():
+    examples = {
+        "an event as a dict": "Event = dict[str, Any]",
+        "a tuple dispatched on its first item": 'if item[0] == "sample":',
+        "a tuple keyed by a message kind": 'return [("end", realtime)]',
+        "a label parsed by slicing": "action, obj = label[0], label[2:-1]",
+        "a label split at its parenthesis": 'action, rest = label.split("(")',
+    }
+    assert {
+        what: bool(UNTYPED[what].search(line)) for what, line in examples.items()
+    } == dict.fromkeys(examples, True)

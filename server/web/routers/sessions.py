@@ -13,10 +13,14 @@ In (client → server):
   the robot finishes its counter action and returns (at 100 Hz, or at once);
 * ``{"type": "threshold", "value": 4}`` — change Υ.
 
-Out (server → client): ``onset``, ``decision``, ``blink``, ``counter_action``,
-``phase``, ``state`` (signals, robot state; every ``events_every`` samples),
-``cycle`` (how the reach went, with the score), ``ready`` (after ``end``),
-``error`` and ``closed``. The session is closed when its WebSocket disconnects.
+They are parsed once, by :func:`parse_message`, into the models of
+``server.game.messages``.
+
+Out (server → client): the events of ``server.game.events`` — ``onset``,
+``decision``, ``blink``, ``counter_action``, ``phase``, ``state`` (signals,
+robot state; every ``events_every`` samples), ``cycle`` (how the reach went,
+with the score), ``ready`` (after ``end``), ``error`` and ``closed``. The
+session is closed when its WebSocket disconnects.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from fastapi import APIRouter, HTTPException, Response, WebSocket, WebSocketDisc
 
 from clp.evaluation import Condition
 from clp.recognition import hypothesis_labels
+from server.game.events import Closed, Error, GameEvent
+from server.game.messages import End, Sample, SessionInput, Start, Threshold
 from server.game.sessions import Session, SessionsFull
 from server.web.routers.deps import AppState, State, get_ws_state, invalid
 from server.web.schemas import (
@@ -155,7 +161,7 @@ def _finite(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _position(value: Any, what: str) -> np.ndarray:
+def _position(value: Any, what: str) -> tuple[float, float, float]:
     if (
         not isinstance(value, list)
         or len(value) != 3
@@ -164,16 +170,15 @@ def _position(value: Any, what: str) -> np.ndarray:
         raise ValueError(
             f"{what} must be [x, y, z]: finite numbers within ±{MAX_COORDINATE:g} m, got {value!r}"
         )
-    return np.asarray(value, dtype=float)
+    x, y, z = value
+    return float(x), float(y), float(z)
 
 
-def parse_sample(t: Any, wrist: Any) -> tuple[float, np.ndarray | None]:
+def parse_sample(t: Any, wrist: Any) -> Sample:
     """Validate one streamed sample; ValueError with a clear message."""
     if not _finite(t) or abs(t) > MAX_TIME:
         raise ValueError(f"t must be a finite number within ±{MAX_TIME:g} s, got {t!r}")
-    if wrist is None:
-        return float(t), None
-    return float(t), _position(wrist, "wrist")
+    return Sample(t=float(t), wrist=None if wrist is None else _position(wrist, "wrist"))
 
 
 _KEYS = {
@@ -185,7 +190,7 @@ _KEYS = {
 }
 
 
-def parse_message(msg: Any, limits: Limits | None = None) -> list[tuple[Any, ...]]:
+def parse_message(msg: Any, limits: Limits | None = None) -> list[SessionInput]:
     """The session inputs one WebSocket message stands for; ValueError naming the problem.
 
     ``limits`` (the app's) also bounds a ``samples`` message and checks a
@@ -202,14 +207,14 @@ def parse_message(msg: Any, limits: Limits | None = None) -> list[tuple[Any, ...
     if kind == "sample":
         if "t" not in msg or "wrist" not in msg:
             raise ValueError('a sample needs "t" and "wrist"')
-        return [("sample", *parse_sample(msg["t"], msg["wrist"]))]
+        return [parse_sample(msg["t"], msg["wrist"])]
     if kind == "samples":
         ts, ws = msg.get("t"), msg.get("wrist")
         if not isinstance(ts, list) or not isinstance(ws, list) or len(ts) != len(ws):
             raise ValueError('"samples" needs lists "t" and "wrist" of the same length')
         if limits is not None and len(ts) > limits.max_samples:
             raise ValueError(f'"samples" holds {len(ts)} samples; at most {limits.max_samples}')
-        return [("sample", *parse_sample(t, w)) for t, w in zip(ts, ws, strict=True)]
+        return [parse_sample(t, w) for t, w in zip(ts, ws, strict=True)]
     if kind == "start":
         name, label = msg.get("name", "stream"), msg.get("label")
         if not isinstance(name, str) or len(name) > 200:
@@ -220,23 +225,24 @@ def parse_message(msg: Any, limits: Limits | None = None) -> list[tuple[Any, ...
             known = hypothesis_labels(limits.actions, limits.objects)
             if label not in known:
                 raise ValueError(f"unknown label {label!r}; known: {known}")
-        objects = msg.get("objects")
-        if objects is not None:
-            if not isinstance(objects, dict) or set(objects) != {"LO", "RO"}:
-                raise ValueError('"objects" must map LO and RO to [x, y, z]')
-            objects = {key: _position(value, f"object {key}") for key, value in objects.items()}
-            if not objects["LO"][1] < objects["RO"][1]:
-                raise ValueError("LO must be on the actor's left of RO (smaller y)")
-        return [("start", name, label, objects)]
+        given = msg.get("objects")
+        if given is None:
+            return [Start(name=name, label=label)]
+        if not isinstance(given, dict) or set(given) != {"LO", "RO"}:
+            raise ValueError('"objects" must map LO and RO to [x, y, z]')
+        lo, ro = _position(given["LO"], "object LO"), _position(given["RO"], "object RO")
+        if not lo[1] < ro[1]:
+            raise ValueError("LO must be on the actor's left of RO (smaller y)")
+        return [Start(name=name, label=label, objects={"LO": lo, "RO": ro})]
     if kind == "end":
         realtime = msg.get("realtime", True)
         if not isinstance(realtime, bool):
             raise ValueError(f'"realtime" must be true or false, got {realtime!r}')
-        return [("end", realtime)]
+        return [End(realtime=realtime)]
     threshold: Any = msg.get("value")
     if not _finite(threshold) or not 1 <= threshold <= 1e6:
         raise ValueError(f"threshold must be a number in [1, 1e6], got {threshold!r}")
-    return [("threshold", float(threshold))]
+    return [Threshold(value=float(threshold))]
 
 
 class StreamCheck:
@@ -302,9 +308,9 @@ async def _drive(websocket: WebSocket, state: AppState, session_id: str, session
     """Relay one connection's messages to its session and the session's events back."""
     await websocket.accept()
     loop = asyncio.get_running_loop()
-    outbox: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+    outbox: asyncio.Queue[GameEvent] = asyncio.Queue()
 
-    def deliver(event: dict[str, Any]) -> None:
+    def deliver(event: GameEvent) -> None:
         loop.call_soon_threadsafe(outbox.put_nowait, event)
 
     unsubscribe = session.subscribe(deliver)
@@ -312,9 +318,9 @@ async def _drive(websocket: WebSocket, state: AppState, session_id: str, session
     async def send() -> None:
         while True:
             event = await outbox.get()
-            await websocket.send_text(json.dumps(event, separators=(",", ":")))
-            if event.get("type") == "closed":
-                await websocket.close(code=1000, reason=str(event.get("reason", ""))[:120])
+            await websocket.send_text(json.dumps(event.to_wire(), separators=(",", ":")))
+            if isinstance(event, Closed):
+                await websocket.close(code=1000, reason=event.reason[:120])
                 return
 
     stream = StreamCheck(state.limits)
@@ -325,17 +331,17 @@ async def _drive(websocket: WebSocket, state: AppState, session_id: str, session
             try:
                 items = parse_message(json.loads(text), state.limits)
             except (ValueError, json.JSONDecodeError) as exc:
-                outbox.put_nowait({"type": "error", "message": str(exc)})
+                outbox.put_nowait(Error(message=str(exc)))
                 continue
             accepted = []
             for item in items:
-                if item[0] == "sample":
+                if isinstance(item, Sample):
                     try:
-                        stream.check(item[1])
+                        stream.check(item.t)
                     except ValueError as exc:
-                        outbox.put_nowait({"type": "error", "message": str(exc)})
+                        outbox.put_nowait(Error(message=str(exc)))
                         continue
-                elif item[0] in ("start", "end"):
+                elif isinstance(item, Start | End):
                     stream.restart()
                 accepted.append(item)
             for item in accepted:
