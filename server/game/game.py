@@ -232,7 +232,7 @@ class GameSnapshot:
     robot: KinematicState
     robot_goal: Array | None
     hands: Mapping[str, Array]
-    score: Mapping[str, Any]
+    score: ScoreOut
     cycles: int
     last_cycle: CycleResult | None
     objects: Mapping[str, Array]
@@ -641,7 +641,7 @@ class Game:
             robot=robot.kinematic_state(),
             robot_goal=robot.goal,
             hands=robot.hand_positions,
-            score=self.score.to_dict(),
+            score=ScoreOut(**self.score.to_dict()),
             cycles=len(self.cycles),
             last_cycle=self.cycles[-1] if self.cycles else None,
             objects={k: v.copy() for k, v in self.objects.items()},

@@ -1,5 +1,5 @@
 """The viser 3-D scene: the only package that talks to viser.
 
-Depends on :mod:`server.game` (sessions and their snapshots) and
-:mod:`server.robot` (the MuJoCo geometry); the web app starts it.
+Depends on :mod:`server.game` (sessions, their snapshots and events) and on
+MuJoCo for the robot's geometry; the web app starts it (:mod:`server.viewer.scene`).
 """

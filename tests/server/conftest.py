@@ -17,10 +17,27 @@ from clp.learning import ModelSet
 from clp.recognition import recognize
 from clp.recordings import Recording
 from server.game.catalogue import Catalogue
+from server.game.game import CycleResult
 from server.settings import REPO, Settings
 from server.web.app import create_app
 
 PAPER = REPO / "recordings" / "paper-protocol"
+
+#: A decided, right cycle (events and panel tests).
+CYCLE = CycleResult(
+    index=1,
+    name="test/R_LO_03",
+    truth="R(LO)",
+    truth_source="label",
+    decision="R(LO)",
+    decision_t=0.4,
+    fraction=0.3,
+    blinked=True,
+    counter_action="L",
+    arm="left",
+    reach_error=0.01,
+    reach_time=0.8,
+)
 
 
 @pytest.fixture(scope="session")

@@ -79,6 +79,13 @@ def test_the_routers_do_not_import_the_scene():
     assert wrong == []
 
 
+def test_the_panel_and_the_meshes_do_not_import_viser():
+    """The panel's text and the geometry are testable without viser."""
+    modules = server_modules()
+    for name in ("server.viewer.panel", "server.viewer.meshes"):
+        assert not any(within(t, "viser") for t in modules[name]), name
+
+
 def test_the_catalogue_does_not_import_the_upload_store():
     (targets,) = [t for m, t in server_modules().items() if m == "server.game.catalogue"]
     assert not any(within(t, "server.game.uploads") for t in targets)

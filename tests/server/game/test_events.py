@@ -13,24 +13,10 @@ from clp.evaluation import decision_summary
 from clp.recognition import Decision
 from server.game import events
 from server.game.events import GameEvent, GameEventBase, parse_event
-from server.game.game import CycleResult, Score
+from server.game.game import Score
 from server.game.messages import End, Sample, Start, Threshold
 from server.web.routers.sessions import parse_message
-
-CYCLE = CycleResult(
-    index=3,
-    name="test/R_LO_03",
-    truth="R(LO)",
-    truth_source="label",
-    decision="R(LO)",
-    decision_t=0.42,
-    fraction=0.31,
-    blinked=True,
-    counter_action="L",
-    arm="left",
-    reach_error=0.012,
-    reach_time=0.8,
-)
+from tests.server.conftest import CYCLE
 
 ONE_OF_EACH: list[GameEventBase] = [
     events.Onset(t=0.1),

@@ -27,7 +27,7 @@ from server.game.uploads import (
     upload_name,
 )
 from server.settings import REPO
-from server.viewer.scene import ClientView
+from server.viewer.view import ClientView
 from server.web.live import free_port
 
 

@@ -6,7 +6,9 @@ import numpy as np
 import trimesh
 
 from server.robot.robot import Robot
-from server.viewer.scene import decimate, hypothesis_colour, moved_links, scene_geometry
+from server.viewer.meshes import decimate, scene_geometry
+from server.viewer.nodes import moved_links
+from server.viewer.panel import hypothesis_colour
 
 
 def test_decimation_keeps_the_shape_with_fewer_triangles():

@@ -1,0 +1,238 @@
+"""One browser's 3-D nodes: built once, then only their poses and props change.
+
+Scene frame: z up, x from the robot toward the actor, metres. Drawn: the
+iCub, posed link by link from MuJoCo (``server.viewer.meshes``; the eyelids
+are links, so the blink shows), the objects' labels, the actor's wrist marker
+and path, the eight hypotheses' mental simulations as coloured curves whose
+width and colour fade with their recognition signal, their goals, the robot's
+counter action goal, the decision above iCub's head, and the drag gizmo.
+:meth:`SceneNodes.update` maps a snapshot to them; its caller holds
+``client.atomic()``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mujoco
+import numpy as np
+import viser
+from numpy.typing import NDArray
+
+from server.game.game import GameSnapshot
+from server.viewer.meshes import cached_geometry
+from server.viewer.panel import hypothesis_colour
+
+Array = NDArray[np.float64]
+
+_BACKGROUND = np.array([235.0, 235.0, 235.0])
+#: Where the drag gizmo starts (and goes back to).
+MARKER_START = (0.45, 0.0, 0.12)
+_CAMERA_POSITION = (0.95, 0.62, 0.42)
+_CAMERA_LOOK_AT = (-0.12, 0.0, -0.02)
+
+
+def moved_links(
+    last_positions: Array, last_wxyz: Array, positions: Array, wxyz: Array, atol: float = 1e-5
+) -> NDArray[np.bool_]:
+    """Which links moved: ``not (np.allclose(last_positions[i], positions[i], atol=atol) and
+    np.allclose(last_wxyz[i], wxyz[i], atol=atol))`` for every link ``i``, in one pass.
+
+    (A per-link ``np.allclose`` over the robot's 22 links took 4 ms a frame on a slow
+    host, this 0.04 ms: time the game loop's thread would have waited for the GIL.)
+    """
+    rtol = 1e-5  # np.allclose's default
+    still = (np.abs(positions - last_positions) <= atol + rtol * np.abs(positions)).all(axis=1)
+    still &= (np.abs(wxyz - last_wxyz) <= atol + rtol * np.abs(wxyz)).all(axis=1)
+    return np.logical_not(still)
+
+
+def _link_position(snap: GameSnapshot, name: str) -> Array | None:
+    names = snap.robot.link_names
+    if name not in names:
+        return None
+    return snap.robot.link_positions[names.index(name)]
+
+
+class SceneNodes:
+    """The client-scoped nodes of one browser's scene.
+
+    Args:
+        client: the browser's viser client.
+        model: the compiled MuJoCo scene of its game (the robot's geometry).
+        labels: the hypotheses' labels, in the recognizer's order.
+        objects: object name → scene position, shape (3,).
+        goals: every hypothesis' goal, shape (n_hypotheses, 3).
+    """
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        model: mujoco.MjModel,
+        labels: tuple[str, ...],
+        objects: dict[str, Array],
+        goals: Array,
+    ) -> None:
+        scene = client.scene
+        client.camera.position = _CAMERA_POSITION
+        client.camera.look_at = _CAMERA_LOOK_AT
+        self.bodies: dict[str, Any] = {}
+        for i, part in enumerate(cached_geometry(model)):
+            if part.body not in self.bodies:
+                self.bodies[part.body] = scene.add_frame(f"/robot/{part.body}", show_axes=False)
+            scene.add_mesh_simple(
+                f"/robot/{part.body}/part{i}",
+                part.vertices,
+                part.faces,
+                color=part.colour,
+                cast_shadow=False,
+                receive_shadow=False,
+            )
+        for name, pos in objects.items():
+            scene.add_label(
+                f"/objects/{name}/label",
+                name,
+                position=tuple(pos + np.array([0.0, 0.0, 0.06])),
+                font_screen_scale=1.2,
+            )
+        self.goal_nodes = []
+        for label, goal in zip(labels, goals, strict=True):
+            self.goal_nodes.append(
+                scene.add_icosphere(
+                    f"/hypotheses/{label}/goal",
+                    radius=0.008,
+                    color=hypothesis_colour(label),
+                    position=tuple(goal),
+                    cast_shadow=False,
+                )
+            )
+        empty = np.zeros((1, 2, 3), dtype=np.float32)
+        self.curves = [
+            scene.add_line_segments(
+                f"/hypotheses/{label}/rollout",
+                points=empty,
+                colors=hypothesis_colour(label),
+                thickness=3.0,
+                thickness_units="screen",
+                visible=False,
+            )
+            for label in labels
+        ]
+        self.path = scene.add_line_segments(
+            "/actor/path",
+            points=empty,
+            colors=(30, 30, 30),
+            thickness=2.5,
+            thickness_units="screen",
+            visible=False,
+        )
+        self.marker = scene.add_icosphere(
+            "/actor/wrist", radius=0.02, color=(255, 160, 40), visible=False, cast_shadow=False
+        )
+        self.gizmo = scene.add_transform_controls(
+            "/actor/drag",
+            scale=0.18,
+            disable_rotations=True,
+            depth_test=False,
+            position=MARKER_START,
+            visible=False,
+        )
+        self.robot_goal = scene.add_icosphere(
+            "/robot_goal", radius=0.02, color=(40, 200, 90), wireframe=True, visible=False
+        )
+        self.decision_label = scene.add_label(
+            "/decision", "", position=(-0.3, 0.0, 0.55), font_screen_scale=1.6, visible=False
+        )
+        # The link poses last sent, by the robot's link order (names, positions, wxyz).
+        self._last_pose: tuple[tuple[str, ...], Array, Array] | None = None
+        self._last_path: tuple[Any, ...] = ()
+        self._last_curves: tuple[Any, ...] = ()
+
+    def update(self, snap: GameSnapshot) -> None:
+        """Pose and props from ``snap``; what did not change is not sent."""
+        self._update_robot(snap)
+        self._update_actor(snap)
+        self._update_hypotheses(snap)
+        self._update_decision(snap)
+
+    def _update_robot(self, snap: GameSnapshot) -> None:
+        state = snap.robot
+        positions, wxyz = state.link_positions, state.link_wxyz
+        last = self._last_pose
+        if last is None or last[0] != state.link_names:
+            last = (state.link_names, positions.copy(), wxyz.copy())
+            changed = np.ones(len(state.link_names), dtype=bool)
+        else:
+            changed = moved_links(last[1], last[2], positions, wxyz)
+        self._last_pose = last
+        for i in np.flatnonzero(changed):
+            node = self.bodies.get(state.link_names[i])
+            if node is None:
+                continue
+            node.position = positions[i]
+            node.wxyz = wxyz[i]
+            last[1][i] = positions[i]
+            last[2][i] = wxyz[i]
+        goal = snap.robot_goal
+        self.robot_goal.visible = goal is not None
+        if goal is not None:
+            self.robot_goal.position = goal
+
+    def _update_actor(self, snap: GameSnapshot) -> None:
+        self.marker.visible = snap.wrist is not None
+        if snap.wrist is not None:
+            self.marker.position = snap.wrist
+        path = snap.observed[:: max(1, len(snap.observed) // 80)]
+        key = (len(snap.observed), snap.t if len(path) < 2 else float(path[-1, 0]))
+        if key == self._last_path:
+            return
+        self._last_path = key
+        if len(path) >= 2:
+            self.path.points = np.stack([path[:-1], path[1:]], axis=1).astype(np.float32)
+            self.path.visible = True
+        else:
+            self.path.visible = False
+
+    def _update_hypotheses(self, snap: GameSnapshot) -> None:
+        rollouts = snap.rollouts
+        key: tuple[Any, ...] = (
+            len(rollouts),
+            tuple(np.round(snap.signals, 3)),
+            rollouts[:1].tobytes(),
+        )
+        if len(rollouts) < 2:
+            key = (0, (), 0)
+        if key == self._last_curves:
+            return
+        self._last_curves = key
+        if len(rollouts) < 2:
+            for curve in self.curves:
+                curve.visible = False
+            return
+        pts = rollouts[:: max(1, len(rollouts) // 60)]
+        if len(pts) < 2:
+            pts = rollouts
+        top = float(snap.signals.max()) or 1.0
+        for i, (curve, label) in enumerate(zip(self.curves, snap.labels, strict=True)):
+            strength = float(snap.signals[i]) / top
+            colour = np.asarray(hypothesis_colour(label), float)
+            faded = strength * colour + (1 - strength) * _BACKGROUND
+            p = pts[:, i, :]
+            curve.points = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)
+            curve.colors = np.broadcast_to(faded.astype(np.uint8), (len(p) - 1, 2, 3)).copy()
+            curve.thickness = 1.0 + 5.0 * strength
+            curve.visible = True
+
+    def _update_decision(self, snap: GameSnapshot) -> None:
+        d = snap.decision
+        head = _link_position(snap, "head")
+        if head is not None:
+            self.decision_label.position = head + np.array([0.0, 0.0, 0.22])
+        if d is None:
+            self.decision_label.visible = False
+            return
+        text = f"{d.label}!"
+        if snap.blinking:
+            text += "  (blink)"
+        self.decision_label.text = text
+        self.decision_label.visible = True

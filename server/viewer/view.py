@@ -1,0 +1,291 @@
+"""One browser's view: its scene nodes, its GUI panel and the callbacks of its controls.
+
+A :class:`ClientView` is bound to the browser's own game session. Its
+controls (viser's threads) post to the session; :meth:`ClientView.render`
+(the pusher thread, ``server.viewer.scene``) draws the session's latest
+snapshot: the nodes (``server.viewer.nodes``) inside ``client.atomic()``,
+then the panel's HTML (``server.viewer.panel``) where it changed.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+import viser
+
+from clp.evaluation import Condition
+from clp.recordings import Recording
+from server.game.actors import DragActor
+from server.game.catalogue import UPLOADS, Catalogue
+from server.game.events import Blink, CycleEnded, DecisionMade, Error, GameEvent
+from server.game.sessions import Session
+from server.game.uploads import UPLOAD_SPLIT, UploadStore
+from server.settings import Settings
+from server.viewer.nodes import MARKER_START, SceneNodes
+from server.viewer.panel import (
+    ViewFacts,
+    cycle_message,
+    ended_markdown,
+    option_key,
+    recording_option,
+    score_html,
+    signals_html,
+    status_html,
+)
+
+logger = logging.getLogger(__name__)
+
+
+class ClientView:
+    """The scene and GUI of one viser client, bound to its game session."""
+
+    def __init__(
+        self,
+        client: viser.ClientHandle,
+        session: Session,
+        catalogue: Catalogue,
+        settings: Settings,
+    ) -> None:
+        self.client = client
+        self.session = session
+        self.catalogue = catalogue
+        self.settings = settings
+        self._events: deque[GameEvent] = deque(maxlen=1000)
+        self._drag: DragActor | None = None
+        self._blinks = 0
+        self._last_html: dict[str, str] = {}
+        self._decision_shown_at: float | None = None
+        self._message = "Choose an actor and press Play (or drag the marker)."
+        self._closed = False
+        game = session.game
+        self.labels = game.labels
+        self.nodes = SceneNodes(client, game.robot.model, game.labels, game.objects, game.goals)
+        self.nodes.gizmo.on_update(self._on_drag)
+        self._build_gui()
+        self._unsubscribe = session.subscribe(self._events.append)
+
+    # ---- construction ------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        game = self.session.game
+        gui.add_markdown(
+            "**Closed Loop Primitives — the iCub game.** Reach one of the two objects "
+            "from its left, right, top or bottom; iCub blinks when it has recognized "
+            "what you do and answers on the opposite side of that object."
+        )
+        self.status_html = gui.add_html(status_html(self._facts(), None))
+        self.signals_html = gui.add_html(signals_html(game.labels, None))
+        self.score_html = gui.add_html(score_html(None))
+        with gui.add_folder("Actor"):
+            self.mode = gui.add_dropdown(
+                "Actor", ("Mocap replay", "Drag the marker"), initial_value="Mocap replay"
+            )
+            self.mode.on_update(lambda _: self._on_mode())
+            options = self._recording_options()
+            self.recording = gui.add_dropdown("Recording", options, initial_value=options[0])
+            self.recording.on_update(lambda _: self._show_remove())
+            self.speed = gui.add_slider("Speed ×", min=0.5, max=2.0, step=0.1, initial_value=1.0)
+            self.occlusion = gui.add_dropdown(
+                "Occlusion", ("none", "begin", "middle", "end"), initial_value="none"
+            )
+            self.occluded = gui.add_slider(
+                "Occluded %", min=0, max=80, step=5, initial_value=20, disabled=True
+            )
+            self.occlusion.on_update(
+                lambda _: setattr(self.occluded, "disabled", self.occlusion.value == "none")
+            )
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.play.on_click(lambda _: self._on_play())
+            self.upload = gui.add_upload_button(
+                "Upload a recording (.csv)", icon=viser.Icon.UPLOAD, mime_type=".csv,text/csv"
+            )
+            self.upload.on_upload(lambda _: self._on_upload())
+            self.remove = gui.add_button(
+                "Remove this upload", icon=viser.Icon.TRASH, color="red", visible=False
+            )
+            self.remove.on_click(lambda _: self._on_remove())
+            self.marker_visible = gui.add_checkbox("Marker seen", initial_value=True, visible=False)
+            self.marker_visible.on_update(lambda _: self._on_marker_visible())
+            self.back = gui.add_button("Marker back to start", visible=False)
+            self.back.on_click(lambda _: self._on_back())
+            self.stop = gui.add_button("Stop (the actor leaves)", icon=viser.Icon.PLAYER_STOP)
+            self.stop.on_click(lambda _: self._on_stop())
+        with gui.add_folder("Recognizer", expand_by_default=False):
+            self.threshold = gui.add_slider(
+                "Υ (threshold)", min=1.5, max=10.0, step=0.5, initial_value=game.threshold
+            )
+            self.threshold.on_update(lambda _: self.session.set_threshold(self.threshold.value))
+            reset = gui.add_button("Reset the score")
+            reset.on_click(lambda _: self.session.reset_score())
+            gui.add_markdown(
+                "Each curve is one hypothesis' mental simulation from the first observed "
+                "state; it thins and fades as its recognition signal drops. A decision "
+                "is taken when the best signal exceeds Υ times the second best."
+            )
+
+    def _recording_options(self) -> tuple[str, ...]:
+        listed = self.catalogue.ordered()
+        uploaded = [e for e in listed if e.split == UPLOAD_SPLIT]
+        entries = [e for e in listed if e.split == "test"] or [
+            e for e in listed if e.split != UPLOAD_SPLIT
+        ]
+        options = [recording_option(e) for e in entries + uploaded]
+        return tuple(options) or ("(no recordings found)",)
+
+    # ---- callbacks (viser's threads) ---------------------------------------------
+
+    def _recording_for(self, option: str) -> Recording:
+        return self.catalogue.get(option_key(option)).read()
+
+    def _on_play(self) -> None:
+        try:
+            self.mode.value = "Mocap replay"  # type: ignore[misc]
+            recording = self._recording_for(self.recording.value)
+            fraction = self.occluded.value / 100 if self.occlusion.value != "none" else 0.0
+            condition = Condition(self.occlusion.value, fraction, float(self.speed.value))
+            self.session.play(recording, condition)
+            self._message = f"Replaying {recording.name}."
+        except (ValueError, KeyError, OSError) as exc:
+            self._message = f"Cannot play: {exc}"
+            logger.warning("client %s: %s", self.client.client_id, self._message)
+
+    def _on_upload(self) -> None:
+        f = self.upload.value
+        store = self.catalogue.uploads
+        try:
+            if not isinstance(store, UploadStore):
+                raise ValueError("this server keeps no uploads")
+            entry = store.save(f.name, f.content)
+        except ValueError as exc:
+            self._message = f"Upload refused: {exc}"
+            return
+        except OSError as exc:
+            self._message = "Upload failed: the server could not store it."
+            logger.error("client %s: storing upload %r: %s", self.client.client_id, f.name, exc)
+            return
+        self.recording.options = self._recording_options()
+        self.recording.value = recording_option(entry)  # type: ignore[misc]
+        self._message = f"Uploaded {f.name} as {entry.key}; press Play."
+        self._show_remove()
+
+    def _selected_upload(self) -> str | None:
+        """The name of the selected recording if it is an upload, else None."""
+        key = option_key(str(self.recording.value))
+        prefix = f"{UPLOADS}/"
+        return key[len(prefix) :] if key.startswith(prefix) else None
+
+    def _show_remove(self) -> None:
+        dragging = self.mode.value == "Drag the marker"
+        self.remove.visible = not dragging and self._selected_upload() is not None
+
+    def _on_remove(self) -> None:
+        name, store = self._selected_upload(), self.catalogue.uploads
+        if name is None or not isinstance(store, UploadStore):
+            return
+        try:
+            store.delete(name)
+        except ValueError as exc:  # removed meanwhile (another browser, the API)
+            self._message = f"Cannot remove: {exc}"
+        except OSError as exc:
+            self._message = "Removal failed: the server could not remove it."
+            logger.error("client %s: removing upload %r: %s", self.client.client_id, name, exc)
+            return
+        else:
+            self._message = f"Removed {UPLOADS}/{name}."
+        options = self._recording_options()
+        self.recording.options = options
+        self.recording.value = options[0]  # type: ignore[misc]
+        self._show_remove()
+
+    def _on_mode(self) -> None:
+        dragging = self.mode.value == "Drag the marker"
+        for handle in (self.recording, self.speed, self.occlusion, self.occluded, self.play):
+            handle.visible = not dragging
+        self.upload.visible = not dragging
+        self._show_remove()
+        self.marker_visible.visible = dragging
+        self.back.visible = dragging
+        self.nodes.gizmo.visible = dragging
+        if dragging:
+            self._drag = self.session.drag(np.asarray(self.nodes.gizmo.position))
+            self._message = "Drag the orange marker's arrows toward an object's side."
+        else:
+            self._drag = None
+            self.session.stop_actor()
+
+    def _on_drag(self, _: Any) -> None:
+        if self._drag is not None:
+            self._drag.move(np.asarray(self.nodes.gizmo.position))
+            self.session.touch()
+
+    def _on_marker_visible(self) -> None:
+        if self._drag is not None:
+            self._drag.set_visible(self.marker_visible.value)
+
+    def _on_back(self) -> None:
+        self.nodes.gizmo.position = MARKER_START
+        if self._drag is not None:
+            self._drag.move(np.asarray(MARKER_START))
+
+    def _on_stop(self) -> None:
+        self.session.stop_actor()
+        self._message = "Stopped."
+
+    def _facts(self) -> ViewFacts:
+        return ViewFacts(self.session.id, self.session.actor.kind, self._blinks, self._message)
+
+    # ---- rendering (the pusher thread) -------------------------------------------
+
+    def render(self) -> None:
+        """Push the session's latest state to this client."""
+        if self._closed:
+            return
+        snap = self.session.snapshot()
+        if snap is None:
+            return
+        for event in self._drain():
+            self._on_event(event)
+        with self.client.atomic():
+            self.nodes.update(snap)
+        self._set_html(self.status_html, "status", status_html(self._facts(), snap))
+        self._set_html(self.signals_html, "signals", signals_html(snap.labels, snap))
+        self._set_html(self.score_html, "score", score_html(snap))
+
+    def _drain(self) -> list[GameEvent]:
+        out = []
+        while self._events:
+            out.append(self._events.popleft())
+        return out
+
+    def _on_event(self, event: GameEvent) -> None:
+        if isinstance(event, Blink):
+            self._blinks += 1
+        elif isinstance(event, DecisionMade):
+            self._decision_shown_at = time.monotonic()
+        elif isinstance(event, CycleEnded):
+            self._message = cycle_message(event)
+        elif isinstance(event, Error):
+            self._message = f"Error: {event.message}"
+
+    def _set_html(self, handle: Any, key: str, content: str) -> None:
+        if self._last_html.get(key) != content:
+            handle.content = content
+            self._last_html[key] = content
+
+    def close(self, reason: str, notify: bool = True) -> None:
+        """The session ended: stop rendering and (if the page is still there) say so."""
+        if self._closed:
+            return
+        self._closed = True
+        self._unsubscribe()
+        if not notify:
+            return
+        try:
+            self.client.gui.add_markdown(ended_markdown(reason))
+        except Exception:
+            logger.debug("client %s already gone", self.client.client_id)
