@@ -1,5 +1,5 @@
 """``python -m server.cli``: the ``clp`` command."""
 
-from server.cli.main import entry_point
+from server.cli.command_line import entry_point
 
 entry_point()

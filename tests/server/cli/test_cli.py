@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from server import cli
+from server.cli import command_line as cli
 
 
 def _options(parser: argparse.ArgumentParser) -> list[argparse.Action]:

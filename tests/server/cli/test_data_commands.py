@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from clp.recordings import read_dataset, read_recording
-from server import cli
+from server.cli import command_line as cli
 from server.cli.commands import data
 
 
