@@ -86,15 +86,17 @@ class CounterActionStarted(GameEventBase):
 
 
 class ScoreOut(BaseModel):
-    """The session's score (``server.game.game.Score.to_dict``)."""
+    """Recognitions right and wrong in a session."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    model_config = ConfigDict(frozen=True)
 
-    right: int
+    right: int = Field(description="Decided right, by the end of the reach.")
     wrong: int
-    late: int
+    late: int = Field(description="Decided only after the reach had ended (not right).")
     undecided: int
-    mean_decision_percent: float | None
+    mean_decision_percent: float | None = Field(
+        description="Mean decision time as % of the movement, over decided cycles."
+    )
 
 
 class CycleEnded(GameEventBase):

@@ -25,6 +25,8 @@ from pydantic import (
     field_validator,
 )
 
+from server.game.events import ScoreOut
+
 Array = NDArray[np.float64]
 
 MAX_COORDINATE = 100.0
@@ -363,18 +365,6 @@ class ReplayRequest(BaseModel):
     speed: Number = Field(1.0, ge=0.25, le=4, description="Speed multiplier (§VI).")
     occlusion: Literal["none", "begin", "middle", "end"] = "none"
     occluded_fraction: Number = Field(0.0, ge=0, lt=1, description="Hidden fraction (§V).")
-
-
-class ScoreOut(BaseModel):
-    """Recognitions right and wrong in a session."""
-
-    right: int = Field(description="Decided right, by the end of the reach.")
-    wrong: int
-    late: int = Field(description="Decided only after the reach had ended (not right).")
-    undecided: int
-    mean_decision_percent: float | None = Field(
-        description="Mean decision time as % of the movement, over decided cycles."
-    )
 
 
 class SessionOut(BaseModel):

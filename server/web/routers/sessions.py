@@ -70,7 +70,7 @@ def _session(state: AppState, session_id: str) -> Session:
     summary="Open a game session driven over the WebSocket",
     responses=error_responses(400, 413, 422, 429, 503),
 )
-def create_session(state: State, body: SessionCreate | None = None) -> dict[str, Any]:
+def create_session(state: State, body: SessionCreate | None = None) -> SessionOut:
     """Open a game (its own robot and recognizer); play it through ``/api/sessions/{id}/ws``."""
     body = body or SessionCreate.model_validate({})
     objects = None
@@ -92,7 +92,7 @@ def create_session(state: State, body: SessionCreate | None = None) -> dict[str,
     except SessionsFull as exc:
         # 429, not 503: the server is well, this client must wait for a free slot.
         raise HTTPException(429, str(exc), headers={"Retry-After": "10"}) from None
-    return session.info()
+    return SessionOut.model_validate(session.info())
 
 
 @router.get(
@@ -101,15 +101,15 @@ def create_session(state: State, body: SessionCreate | None = None) -> dict[str,
     summary="How many sessions are open",
     responses=error_responses(503),
 )
-def list_sessions(state: State) -> dict[str, Any]:
+def list_sessions(state: State) -> SessionList:
     """The number of open sessions (browser and API games) and the capacity; no ids."""
     kinds = [s.kind for s in state.sessions.sessions()]
-    return {
-        "max_sessions": state.settings.max_sessions,
-        "open": len(state.sessions),
-        "viewer": kinds.count("viewer"),
-        "api": kinds.count("api"),
-    }
+    return SessionList(
+        max_sessions=state.settings.max_sessions,
+        open=len(state.sessions),
+        viewer=kinds.count("viewer"),
+        api=kinds.count("api"),
+    )
 
 
 @router.get(
@@ -118,9 +118,9 @@ def list_sessions(state: State) -> dict[str, Any]:
     summary="One session",
     responses=error_responses(404, 503),
 )
-def get_session(session_id: str, state: State) -> dict[str, Any]:
+def get_session(session_id: str, state: State) -> SessionOut:
     """Phase, score, loop statistics and the last decision of a session."""
-    return _session(state, session_id).info()
+    return SessionOut.model_validate(_session(state, session_id).info())
 
 
 @router.delete(
@@ -143,7 +143,7 @@ def delete_session(session_id: str, state: State) -> Response:
     summary="Replay a recording in a browser's game",
     responses=error_responses(400, 404, 409, 413, 422, 503),
 )
-def replay(session_id: str, body: ReplayRequest, state: State) -> dict[str, Any]:
+def replay(session_id: str, body: ReplayRequest, state: State) -> SessionOut:
     """Start replaying a recording in real time, as the page's Play button does."""
     session = _session(state, session_id)
     if session.kind != "viewer":
@@ -154,7 +154,7 @@ def replay(session_id: str, body: ReplayRequest, state: State) -> dict[str, Any]
         raise HTTPException(404, str(exc)) from None
     fraction = body.occluded_fraction if body.occlusion != "none" else 0.0
     session.play(recording, Condition(body.occlusion, fraction, body.speed))
-    return session.info()
+    return SessionOut.model_validate(session.info())
 
 
 def _finite(value: Any) -> bool:
