@@ -68,16 +68,13 @@ def assert_same_model(state: dict, expected: dict) -> None:
         np.testing.assert_array_equal(state[key], expected[key], err_msg=key)
     assert_agree(state["model.mean_x"], expected["model.mean_x"], "model.mean_x")
     assert_agree(state["model.var_x"], expected["model.var_x"], "model.var_x")
-    for d, (rfs, rfs_expected) in enumerate(
-        zip(ref.receptive_fields(state), ref.receptive_fields(expected), strict=True)
-    ):
-        for k, (rf, rf_expected) in enumerate(zip(rfs, rfs_expected, strict=True)):
-            for field, value in rf_expected.items():
-                what = f"output {d}, RF {k}, {field}"
-                if value.dtype == np.int64:
-                    np.testing.assert_array_equal(rf[field], value, err_msg=what)
-                else:
-                    assert_agree(rf[field], value, what)
+    for key in (key for key in expected if key.startswith("rf.")):
+        for d, num in enumerate(expected["model.num_rfs"]):
+            what = f"output {d}, {key}"
+            if expected[key].dtype == np.int64:
+                np.testing.assert_array_equal(state[key][d, :num], expected[key][d, :num], what)
+            else:
+                assert_agree(state[key][d, :num], expected[key][d, :num], what)
 
 
 def stream(cfg: LWPRConfig, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
