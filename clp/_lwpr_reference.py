@@ -101,14 +101,20 @@ def with_receptive_fields(state: State, rfs: list[list[RF]]) -> State:
     return out
 
 
-def activation(q: NDArray[np.float64], bisquare: bool) -> tuple[NDArray, NDArray, NDArray]:
+def activation(
+    q: NDArray[np.float64], bisquare: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """w(q) and its derivatives dw/dq, d²w/dq² (Gaussian exp(−q/2), or bi-square (1 − q/4)²)."""
     if not bisquare:
         w = np.exp(-0.5 * q)
         return w, -0.5 * w, 0.25 * w
     t = 1.0 - 0.25 * q
     inside = t >= 0.0
-    return np.where(inside, t * t, 0.0), np.where(inside, -0.5 * t, 0.0), np.where(inside, 0.125, 0.0)
+    return (
+        np.where(inside, t * t, 0.0),
+        np.where(inside, -0.5 * t, 0.0),
+        np.where(inside, 0.125, 0.0),
+    )
 
 
 def distance(rf: RF, xn: NDArray[np.float64]) -> float:
@@ -345,7 +351,9 @@ def update(state: State, x: NDArray, y: NDArray) -> tuple[State, NDArray[np.floa
     return with_receptive_fields(out, rfs), y_pred * cfg.norm_out
 
 
-def local_predictions(state: State, x: NDArray, cutoff: float) -> list[tuple[NDArray, ...]]:
+def local_predictions(
+    state: State, x: NDArray, cutoff: float
+) -> list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
     """Per output (w_k, ŷ_k, σ²_k) of the trustworthy RFs with w_k > cutoff, normalised units.
 
     ŷ_k = β0 + Σ_r β_r s_r(x − mean_x) over the directions in use; σ²_k = sum_e_cv2 /

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from clp import _lwpr_reference as ref
 from clp.lwpr import LWPR, LWPRConfig
 
 BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "lwpr"
@@ -284,30 +285,6 @@ def test_predict_forms_agree(trained):
     assert np.all(np.isfinite(batch_conf)) and np.all(batch_conf > 0)
 
 
-def reference_prediction(state: dict, x: np.ndarray, cutoff: float = 0.001) -> np.ndarray:
-    """Σ w ŷ_k / Σ w with ŷ_k from the PLS projections, straight from the state (numpy)."""
-    n = len(x)
-    xn = x / state["config.norm_in"]
-    out = []
-    for d, n_rfs in enumerate(state["model.num_rfs"]):
-        rf = {k[3:]: v[d] for k, v in state.items() if k.startswith("rf.")}
-        num = den = 0.0
-        for k in range(n_rfs):
-            dx = xn - rf["c"][k]
-            w = np.exp(-0.5 * dx @ rf["D"][k] @ dx)
-            if not rf["trustworthy"][k] or w <= cutoff:
-                continue
-            n_reg = rf["n_reg"][k] - (rf["n_data"][k, rf["n_reg"][k] - 1] <= 2 * n)
-            xr, y = xn - rf["mean_x"][k], rf["beta0"][k]
-            for r in range(n_reg):
-                s = rf["U"][k, r] @ xr
-                y += rf["beta"][k, r] * s
-                xr = xr - rf["P"][k, r] * s
-            num, den = num + w * y, den + w
-        out.append(num / den * state["config.norm_out"][d] if den > 0 else 0.0)
-    return np.array(out)
-
-
 @pytest.mark.parametrize("diag_only", [True, False])
 def test_predictions_are_the_blend_of_the_local_pls_models(trained, diag_only):
     _, X, Y = trained
@@ -316,7 +293,7 @@ def test_predictions_are_the_blend_of_the_local_pls_models(trained, diag_only):
     state = model.to_state()
     assert (state["rf.n_reg"] > 2).any()  # some RFs use a third direction
     for x in X[:25]:
-        assert_close(model.predict(x), reference_prediction(state, x), rtol=1e-12)
+        assert_close(model.predict(x), ref.predict(state, x, 0.001)[0], rtol=1e-12)
 
 
 def test_predictions_follow_updates(trained):

@@ -196,10 +196,15 @@ def test_diagonal_path_equals_the_generic_path(update_D):
     generic = LWPR.from_state(state)
     assert not generic.config.diag_only
     queries = np.random.default_rng(4).uniform(-1.2, 1.2, (100, cfg.n_in))
-    for a, b in zip(generic.predict_batch_conf(queries), diagonal.predict_batch_conf(queries)):
+    pairs = zip(
+        generic.predict_batch_conf(queries), diagonal.predict_batch_conf(queries), strict=True
+    )
+    for a, b in pairs:
         assert_agree(a, b, "prediction or confidence")
     if not update_D:
-        assert_agree(generic.update_many(X[200:], Y[200:]), diagonal.update_many(X[200:], Y[200:]), "ŷ")
+        assert_agree(
+            generic.update_many(X[200:], Y[200:]), diagonal.update_many(X[200:], Y[200:]), "ŷ"
+        )
         expected = diagonal.to_state()
         expected["config.flags"][3] = 0
         assert_same_model(generic.to_state(), expected)
