@@ -35,6 +35,15 @@ costs more than the arithmetic; with the handle those calls vanish and LLVM inli
 accessors. The caller must keep the arrays alive and unmoved while it uses the handle
 (``clp.lwpr.LWPR`` rebuilds it whenever it reallocates).
 
+Shortcuts and their reference. ``clp._lwpr_reference`` defines every kernel again in plain
+numpy, without shortcuts, and ``tests/clp/test_lwpr_reference.py`` compares the two (rtol
+1e-10). Two shortcuts change no number and stay because they pay (measured by
+``benchmarks/lwpr_fast_paths.py``, see docs/perf-history.md): the skip of far RFs before
+exp() (``_q_beyond``; without it batched prediction takes 1.4–5× as long, an update 1.1×)
+and the transposed scan of diagonal metrics in :func:`predict_rows` (without it 1.2× on 2
+inputs, 2.6–7× on 6). The diagonal branches of ``_distance`` and ``_dist_derivatives`` are
+tested against the full-matrix formulas; they round differently, so they are behaviour.
+
 Names and equations follow the reference library (Klanke, Vijayakumar & Schaal, JMLR 9, 2008,
 and its C sources, lwpr_aux.c); ``clp.lwpr`` documents the behaviour. Helpers work in
 normalised units (x / norm_in, y / norm_out); the entry points :func:`update_rows` and
