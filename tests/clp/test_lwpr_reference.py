@@ -9,7 +9,8 @@ Tolerance: rtol 1e-10 (atol 1e-14 for values that should be zero). The two sides
 different orders (numpy's reductions and matrix products against the kernels' loops), and
 the LOO-CV step divides by 1 − hat and by sums that cancel, so agreement is some hundred ulp
 rather than one; the largest relative difference seen on these cases is 5e-12. A wrong term
-of the algorithm shows up as 1e-3 or more.
+of the algorithm shows up as 1e-3 or more. Confidence bounds are compared squared, within
+the rounding of the sum they are the root of, which cancels where RFs have no CV error yet.
 """
 
 from __future__ import annotations
