@@ -402,11 +402,38 @@ def _moments(ts, xs, lo, hi, origin, scale, p, moments, rhs):  # pragma: no cove
 
 
 @njit(cache=True, inline="always")
+def _cholesky_solve(moments, b, n, low, out):  # pragma: no cover - compiled
+    """:func:`_solve_hankel` for any n: the generic Cholesky factorisation and solves (the
+    unrolled sizes are tested against it)."""
+    d = b.shape[1]
+    for i in range(n):
+        for j in range(i + 1):
+            s = moments[i + j]
+            for k in range(j):
+                s -= low[i, k] * low[j, k]
+            low[i, j] = np.sqrt(s) if i == j else s / low[j, j]
+    for c in range(d):
+        for i in range(n):
+            s = b[i, c]
+            for k in range(i):
+                s -= low[i, k] * out[k, c]
+            out[i, c] = s / low[i, i]
+        for i in range(n - 1, -1, -1):
+            s = out[i, c]
+            for k in range(i + 1, n):
+                s -= low[k, i] * out[k, c]
+            out[i, c] = s / low[i, i]
+
+
+@njit(cache=True, inline="always")
 def _solve_hankel(moments, b, n, low, out):  # pragma: no cover - compiled
     """Solve G x = b[:n] into out[:n] for the n × n SPD G[i, j] = moments[i + j] (Cholesky;
     ``low`` is scratch of at least n × n)."""
     d = b.shape[1]
-    if n == 2 or n == 3:  # the defaults' sizes, unrolled: the same operations in the same order
+    # The defaults' sizes, unrolled: the operations of _cholesky_solve in its order (bit for
+    # bit, tested). A 3×3 solve takes 41 ns against the loop's 130 ns, and a causal fit does
+    # a 3×3 and a 2×2 per sample in ~150 ns (benchmarks/causal_fit_solve.py).
+    if n == 2 or n == 3:
         l00 = np.sqrt(moments[0])
         l10 = moments[1] / l00
         l11 = np.sqrt(moments[2] - l10 * l10)
@@ -431,23 +458,7 @@ def _solve_hankel(moments, b, n, low, out):  # pragma: no cover - compiled
             out[1, c] = x1
             out[0, c] = (y0 - l10 * x1 - l20 * x2) / l00
         return
-    for i in range(n):
-        for j in range(i + 1):
-            s = moments[i + j]
-            for k in range(j):
-                s -= low[i, k] * low[j, k]
-            low[i, j] = np.sqrt(s) if i == j else s / low[j, j]
-    for c in range(d):
-        for i in range(n):
-            s = b[i, c]
-            for k in range(i):
-                s -= low[i, k] * out[k, c]
-            out[i, c] = s / low[i, i]
-        for i in range(n - 1, -1, -1):
-            s = out[i, c]
-            for k in range(i + 1, n):
-                s -= low[k, i] * out[k, c]
-            out[i, c] = s / low[i, i]
+    _cholesky_solve(moments, b, n, low, out)
 
 
 @njit(cache=True)

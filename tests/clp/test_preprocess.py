@@ -149,3 +149,24 @@ def test_time_scaling_scales_the_windows():
 def test_compiled_velocity_of_a_single_sample_is_refused():
     with pytest.raises(ValueError, match="1 samples has no velocity"):
         smooth_velocity(np.zeros(1), np.zeros((1, 3)), SmoothingConfig())
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_unrolled_normal_equations_equal_the_generic_cholesky(n):
+    """The unrolled 2×2 and 3×3 solves of the causal fits are the generic Cholesky, bit for
+    bit, and solve the normal equations of a polynomial fit."""
+    from clp.preprocess import _cholesky_solve, _solve_hankel
+
+    rng = np.random.default_rng(n)
+    for _ in range(50):
+        u = -np.sort(rng.uniform(0.0, 1.0, rng.integers(n + 2, 40)))
+        x = rng.normal(size=(len(u), 3))
+        moments = np.array([np.sum(u**k) for k in range(2 * n - 1)])
+        rhs = np.stack([np.sum(u[:, None] ** k * x, axis=0) for k in range(n)])
+        low = np.empty((n, n))
+        unrolled, generic = np.empty((n, 3)), np.empty((n, 3))
+        _solve_hankel(moments, rhs, n, low, unrolled)
+        _cholesky_solve(moments, rhs, n, low, generic)
+        np.testing.assert_array_equal(unrolled, generic)
+        gram = moments[np.add.outer(np.arange(n), np.arange(n))]
+        np.testing.assert_allclose(unrolled, np.linalg.solve(gram, rhs), rtol=1e-8, atol=1e-10)
