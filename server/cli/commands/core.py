@@ -60,6 +60,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="T",
         help="τ (s) of the paper's recognizer instead of the tuned one (default: tuned)",
     )
+    p.add_argument(
+        "--init-d",
+        type=float,
+        metavar="D",
+        help="LWPR's initial distance metric on inputs scaled by their half ranges "
+        "(default 10: a new receptive field is ~0.32 of each input's half range wide)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_train)
 
@@ -164,12 +171,14 @@ def train_with_progress(
     workers: int = 2,
     tune: bool = True,
     overrides: dict[str, float] | None = None,
+    init_D: float | None = None,
 ):
     """Tune (unless ``tune`` is False), train and save a model set, with progress on
     stderr; returns the ModelSet. Only the training split is read.
 
     ``overrides`` (``causal_window_s``, ``error_path_constant``, ``velocity_weight``,
-    ``error_time_constant``) replace the tuned or default values."""
+    ``error_time_constant``) replace the tuned or default values; ``init_D`` replaces
+    LWPR's initial distance metric (``TrainingConfig.init_D``) in tuning and training."""
     from tqdm import tqdm
 
     from clp.learning import TrainingConfig, train_model_set
@@ -180,7 +189,9 @@ def train_with_progress(
 
     check_overrides(overrides or {})
     dataset = read_dataset(dataset_dir, splits=("train",))
-    config = TrainingConfig()
+    if init_D is not None and not init_D > 0:
+        raise ValueError(f"init_D must be > 0, got {init_D}")
+    config = TrainingConfig() if init_D is None else TrainingConfig(init_D=init_D)
     result = None
     if tune:
         result = tune_defaults(
@@ -270,7 +281,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         if value is not None
     }
     model_set = train_with_progress(
-        args.dataset, args.out, args.seed, args.workers, tune=not args.no_tune, overrides=overrides
+        args.dataset,
+        args.out,
+        args.seed,
+        args.workers,
+        tune=not args.no_tune,
+        overrides=overrides,
+        init_D=args.init_d,
     )
     sigma, cv = error_scale(RecognitionConfig(), model_set)
     if args.json:
@@ -297,6 +314,13 @@ def cmd_train(args: argparse.Namespace) -> int:
             "velocity_weight": cv,
             "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
             "causal_window_s": model_set.smoothing.causal_window_s,
+            "lwpr": {
+                "init_D": model_set.training.init_D,
+                "input_half_ranges": {
+                    name: np.asarray(m.forcing_model.config.norm_in, dtype=float).tolist()
+                    for name, m in model_set.models.items()
+                },
+            },
             "tuning": model_set.tuning,
         }
         json.dump(out, sys.stdout)
@@ -322,7 +346,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(
         f"derived from the demonstrations: time scale {model_set.time_scale:.3g} (K = {p.K:.3g}, "
         f"D = {p.D:.3g}), length scale ℓ = {model_set.length_scale:.3g}, onset/end speed "
-        f"{model_set.onset_speed:.3g}"
+        f"{model_set.onset_speed:.3g}; LWPR's initial distance metric "
+        f"{model_set.training.init_D:g} on inputs scaled by their half ranges"
     )
     print(
         f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "

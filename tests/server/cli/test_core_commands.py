@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from clp.recordings import write_dataset
@@ -55,3 +56,26 @@ def test_recognize_prints_signals_and_decision(trained, small_dataset, capsys):
 def test_bad_paths_give_a_clear_error(tmp_path, capsys):
     assert main(["evaluate", str(tmp_path / "none"), str(tmp_path / "none")]) == 1
     assert "not a model set" in capsys.readouterr().err
+
+
+def test_train_takes_lwpr_s_initial_metric_and_reports_it(trained, tmp_path, capsys):
+    from clp.model_io import load_model_set
+
+    out = tmp_path / "models"
+    args = ["train", str(trained / "data"), "--out", str(out), "--no-tune", "--init-d", "5"]
+    capsys.readouterr()
+    assert main([*args, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["lwpr"]["init_D"] == 5.0
+    model_set = load_model_set(out)
+    assert model_set.training.init_D == 5.0
+    for name, model in model_set.models.items():
+        assert set(np.diagonal(model.forcing_model.config.init_D).tolist()) == {5.0}
+        assert report["lwpr"]["input_half_ranges"][name] == list(model.forcing_model.config.norm_in)
+
+
+def test_train_refuses_a_metric_that_is_not_positive(trained, tmp_path, capsys):
+    args = ["train", str(trained / "data"), "--out", str(tmp_path / "m"), "--init-d", "0"]
+    assert main(args) == 1
+    assert capsys.readouterr().err == "clp: error: init_D must be > 0, got 0.0\n"
+    assert not (tmp_path / "m").exists()
