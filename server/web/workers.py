@@ -41,7 +41,6 @@ from pydantic import ValidationError
 from clp.evaluation import decision_fraction, decision_summary, movement_bounds
 from clp.learning import ModelSet
 from clp.recognition import RecognitionConfig, recognize
-from server.web.json_numbers import rounded
 from server.web.schemas import Limits
 
 Array = NDArray[np.float64]
@@ -76,7 +75,7 @@ def recognition_response(
         rollouts = {
             "t0": result.onset_time,
             "dt": result.rollout_dt,
-            "positions": rounded(result.rollouts, 5),
+            "positions": np.round(result.rollouts, 5),
         }
     out: dict[str, Any] = {
         "labels": list(result.labels),
@@ -84,7 +83,7 @@ def recognition_response(
         "onset_time": result.onset_time,
         "movement": None if movement is None else list(movement),
         "t": np.ascontiguousarray(result.t),
-        "signals": rounded(result.signals, 6),
+        "signals": np.round(result.signals, 6),
         "rollouts": rollouts,
     }
     return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY)
