@@ -38,7 +38,13 @@ from numpy.typing import NDArray
 
 from clp.learning import ModelSet
 from clp.preprocess import movement_segment, smooth_velocity
-from clp.recognition import Decision, RecognitionConfig, hypothesis_labels, recognize
+from clp.recognition import (
+    Decision,
+    RecognitionConfig,
+    first_decision,
+    hypothesis_labels,
+    recognize,
+)
 from clp.recordings import Recording
 
 Array = NDArray[np.float64]
@@ -128,12 +134,9 @@ class Trace:
         if self.errors.shape[1] < 2:  # as clp.recognition.decide: decided once started
             started = np.flatnonzero(self.errors[:, 0] != 0)
             return (0, float(self.t[started[0]])) if started.size else (None, None)
-        srt = np.sort(self.errors, axis=1)
-        margin = srt[:, 1] - srt[:, 0]
-        hits = np.flatnonzero(margin > np.log(threshold))
-        if hits.size == 0:
+        k = first_decision(self.errors, threshold)
+        if k is None:
             return None, None
-        k = int(hits[0])
         return int(np.argmin(self.errors[k])), float(self.t[k])
 
     def forced_decision(self) -> int | None:

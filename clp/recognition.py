@@ -233,15 +233,32 @@ def recognition_signals(errors: Array) -> Array:
     return w / w.sum()
 
 
-def decide(errors: Array, threshold: float) -> int | None:
-    """Index of the top hypothesis if rs_top1 / rs_top2 > Υ, else None.
+def decision_margin(errors: Array) -> Array:
+    """log(rs_top1 / rs_top2) = err_2 − err_1 (eq. 12: the ratio of two signals is the
+    exponential of their errors' difference) of each row of errors, shape (..., n_hypotheses)
+    → (...); inf with a single hypothesis (nothing to compare it with)."""
+    e = np.asarray(errors, dtype=float)
+    if e.shape[-1] < 2:
+        return np.full(e.shape[:-1], np.inf)
+    two = np.partition(e, 1, axis=-1)[..., :2]
+    return two[..., 1] - two[..., 0]
 
-    The ratio of two signals is exp(err_2 − err_1), so this compares errors.
-    """
-    if len(errors) < 2:
-        return 0
-    order = np.argsort(errors, kind="stable")
-    return int(order[0]) if errors[order[1]] - errors[order[0]] > np.log(threshold) else None
+
+def first_decision(errors: Array, threshold: float | Array) -> int | None:
+    """The Υ rule over a sequence: the first row of errors, shape (n, n_hypotheses), at which
+    rs_top1 / rs_top2 > Υ, or None. ``threshold`` is Υ, or one Υ per row."""
+    with np.errstate(invalid="ignore"):  # NaN errors never decide
+        hits = np.flatnonzero(decision_margin(errors) > np.log(threshold))
+    return int(hits[0]) if hits.size else None
+
+
+def decide(errors: Array, threshold: float) -> int | None:
+    """Index of the top hypothesis if rs_top1 / rs_top2 > Υ, else None (:func:`first_decision`
+    of one sample)."""
+    e = np.asarray(errors, dtype=float)
+    if first_decision(e[None, :], threshold) is None:
+        return None
+    return int(np.argmin(e))
 
 
 _INTERVALS = 16
@@ -463,8 +480,8 @@ class OnlineRecognizer:
             # The rule is tested where feeding one by one tests it: once per row (the
             # replayed samples only at the onset row, with all of them added).
             tested = np.flatnonzero(last_of_row)
-            hit = _first_decision(running[tested], np.log(self.config.threshold))
-            hit = int(tested[hit]) if hit >= 0 else -1
+            at = first_decision(running[tested], self.config.threshold)
+            hit = -1 if at is None else int(tested[at])
             if hit >= 0:
                 best = decide(running[hit], self.config.threshold)
                 assert best is not None
@@ -579,17 +596,6 @@ class OnlineRecognizer:
             done = self._n_rollout
             self._engine.advance(self._state, n_steps, self._rollout[done : done + n_steps])
             self._n_rollout += n_steps
-
-
-def _first_decision(running: Array, log_threshold: float) -> int:
-    """The first accumulated sample at which the two smallest errors differ by more than
-    log Υ (a single hypothesis: the first sample), or -1."""
-    if running.shape[1] < 2:
-        return 0 if len(running) else -1
-    two = np.partition(running, 1, axis=1)[:, :2]
-    with np.errstate(invalid="ignore"):
-        hits = np.flatnonzero(two[:, 1] - two[:, 0] > log_threshold)
-    return int(hits[0]) if hits.size else -1
 
 
 class _RolloutEngine:

@@ -40,7 +40,7 @@ from clp.evaluation import (
     trace,
 )
 from clp.learning import ModelSet
-from clp.recognition import RecognitionConfig
+from clp.recognition import RecognitionConfig, first_decision
 from clp.recordings import Recording
 
 Array = NDArray[np.float64]
@@ -221,16 +221,12 @@ def adaptive_decision(
     including the samples during a gap (the errors are then frozen, so a lower
     Υ can decide on what was seen before the hand disappeared).
     """
-    if tr.errors.shape[0] == 0:
-        return None, None
-    srt = np.sort(tr.errors, axis=1)
-    margin = srt[:, 1] - srt[:, 0]
+    if tr.errors.shape[0] == 0 or tr.errors.shape[1] < 2:
+        return tr.decision(threshold)
     detected = occlusion_detected(tr.t, seen, gap_s)
-    limit = np.where(detected, np.log(occluded_threshold), np.log(threshold))
-    hits = np.flatnonzero(margin > limit)
-    if hits.size == 0:
+    k = first_decision(tr.errors, np.where(detected, occluded_threshold, threshold))
+    if k is None:
         return None, None
-    k = int(hits[0])
     return int(np.argmin(tr.errors[k])), float(tr.t[k])
 
 

@@ -11,6 +11,8 @@ from clp.recognition import (
     OnlineRecognizer,
     RecognitionConfig,
     decide,
+    decision_margin,
+    first_decision,
     recognition_signals,
     recognize,
 )
@@ -339,3 +341,16 @@ def test_labels_are_formatted_and_parsed_in_one_place():
     for bad in ("L", "L(LO", "(LO)", "L()", "L(L(O))", "LLO)"):
         with pytest.raises(ValueError, match="not a hypothesis label"):
             parse_label(bad)
+
+
+def test_the_threshold_rule_compares_the_two_smallest_errors():
+    errors = np.array([[0.0, 0.5, 9.0], [3.0, 0.2, 1.0], [np.nan, 1.0, 2.0], [5.0, 0.0, 1.5]])
+    np.testing.assert_allclose(decision_margin(errors)[[0, 1, 3]], [0.5, 0.8, 1.5])
+    # rs_top1 / rs_top2 = exp(margin) > Υ: the first row over log Υ, NaN never decides.
+    assert first_decision(errors, 2.0) == 1  # exp(0.8) = 2.23 > 2
+    assert first_decision(errors, 4.0) == 3  # exp(1.5) = 4.48 > 4
+    assert first_decision(errors, 5.0) is None
+    assert first_decision(errors, np.array([1.5, 9.0, 1.0, 9.0])) == 0  # one Υ per row
+    assert decide(errors[1], 2.0) == 1 and decide(errors[1], 4.0) is None
+    assert decision_margin(np.zeros((3, 1))).tolist() == [np.inf] * 3  # nothing to compare
+    assert decide(np.array([7.0]), 4.0) == 0
