@@ -45,7 +45,7 @@ from clp._rollout_kernel import Forcing, clp_steps, forcing_tables
 from clp.cumulative_error import accumulate, tempo_bank
 from clp.learning import ModelSet
 from clp.lwpr import LWPR
-from clp.preprocess import CausalEstimator, causal_fits
+from clp.preprocess import CausalEstimator, SmoothingConfig, causal_fits
 from clp.primitive import PrimitiveState
 from clp.recordings import format_label
 
@@ -299,6 +299,49 @@ def _sample_weights(ts):  # pragma: no cover - compiled
     return weights
 
 
+@dataclass(frozen=True)
+class CausalSamples:
+    """What an online observer has at each observed sample: the batch form of feeding
+    :class:`~clp.preprocess.CausalEstimator` sample by sample, as :meth:`OnlineRecognizer.feed`
+    does (the seen samples, their weights in eq. 11's integral and the causal fits)."""
+
+    rows: NDArray[np.int64]
+    """Index in the observation of each seen sample, shape (m,)."""
+    t: Array
+    """Time stamps of the seen samples, shape (m,)."""
+    weights: Array
+    """Each seen sample's weight: the nominal interval (:func:`_sample_weights`), shape (m,)."""
+    valid: NDArray[np.bool_]
+    """Whether the causal fit has enough samples yet, shape (m,)."""
+    x: Array
+    """Causal positions x̂ (NaN where not valid), shape (m, d)."""
+    v: Array
+    """Causal velocities (NaN where not valid), shape (m, d)."""
+    onset_speed: Array
+    """Speed of the causal onset fit (0 where not valid), shape (m,)."""
+
+    def estimated(self) -> CausalSamples:
+        """The samples that have a causal estimate (``valid``)."""
+        k = self.valid
+        return CausalSamples(
+            self.rows[k], self.t[k], self.weights[k], k[k], self.x[k], self.v[k],
+            self.onset_speed[k],
+        )  # fmt: skip
+
+
+def causal_samples(t: Array, x: Array, smoothing: SmoothingConfig) -> CausalSamples:
+    """The causal pass over an observation, shape (n,) and (n, d), NaN rows unseen."""
+    seen = ~np.isnan(x).any(axis=1)
+    rows = np.flatnonzero(seen)
+    ts, xs = t[rows], np.ascontiguousarray(x[rows])
+    sm = smoothing
+    valid, xh, vh, speed = causal_fits(
+        ts, xs, sm.causal_window_s, sm.causal_order, sm.onset_order,
+        sm.causal_order + 2, 0.75 * sm.causal_window_s,
+    )  # fmt: skip
+    return CausalSamples(rows, ts, _sample_weights(ts), valid, xh, vh, speed)
+
+
 def hypotheses(model_set: ModelSet, objects: Mapping[str, Array]) -> list[Hypothesis]:
     """Every action × object pair (actions outer, objects inner)."""
     return [
@@ -445,16 +488,13 @@ class OnlineRecognizer:
         if x.shape[1] != self._dims:
             raise ValueError(f"x has shape {x.shape}, expected (n, {self._dims})")
         idx = np.flatnonzero(seen)
-        ts, xs = t[idx], np.ascontiguousarray(x[idx])
+        ts = t[idx]
         if len(ts) > 1 and not np.all(np.diff(ts) > 0):
             bad = int(np.flatnonzero(np.diff(ts) <= 0)[0])
             raise ValueError(f"time stamps must increase: {ts[bad + 1]} after {ts[bad]}")
-        weights = _sample_weights(ts)
         sm = self.model_set.smoothing
-        valid, xh, vh, speed = causal_fits(
-            ts, xs, sm.causal_window_s, sm.causal_order, sm.onset_order,
-            sm.causal_order + 2, 0.75 * sm.causal_window_s,
-        )  # fmt: skip
+        obs = causal_samples(t, x, sm)
+        weights, valid, xh, vh, speed = obs.weights, obs.valid, obs.x, obs.v, obs.onset_speed
         errors = np.zeros((n, len(self.hypotheses)))
         onset_at = np.flatnonzero(valid & (speed > self._onset_speed))
         decided_at = n

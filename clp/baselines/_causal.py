@@ -11,73 +11,22 @@ before j.
 
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass
-from statistics import median
-
 import numpy as np
 from numpy.typing import NDArray
 
 from clp.learning import ModelSet
-from clp.preprocess import CausalEstimator, SmoothingConfig
-from clp.recognition import RecognitionConfig
+from clp.preprocess import SmoothingConfig
+from clp.recognition import CausalSamples, RecognitionConfig
+from clp.recognition import causal_samples as recognition_causal_samples
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class CausalSamples:
-    """Causal estimates at the observed samples that have one (n of them)."""
-
-    rows: NDArray[np.int64]
-    """Index of each sample in the observation, shape (n,)."""
-    t: Array
-    """Time stamps, shape (n,)."""
-    x: Array
-    """Causal positions x̂, shape (n, d)."""
-    v: Array
-    """Causal velocities, shape (n, d)."""
-    weights: Array
-    """Time weight of each sample (the recognizer's nominal interval), shape (n,)."""
-    onset_speed: Array
-    """Speed of the causal onset fit, shape (n,)."""
-
-
 def causal_samples(t: Array, x: Array, smoothing: SmoothingConfig) -> CausalSamples:
-    """Run :class:`CausalEstimator` over an observation (NaN rows unseen).
-
-    Each sample's weight is the median of the last 16 sample intervals,
-    capped by its own interval, as in :class:`clp.recognition.OnlineRecognizer`.
-    """
-    est = CausalEstimator(smoothing)
-    rows, ts, xs, vs, ws, speeds = [], [], [], [], [], []
-    intervals: deque[float] = deque(maxlen=16)
-    t_prev: float | None = None
-    for i, (ti, xi) in enumerate(zip(t, x, strict=True)):
-        if np.isnan(xi).any():
-            continue
-        if t_prev is not None:
-            intervals.append(ti - t_prev)
-        weight = min(median(intervals), ti - t_prev) if t_prev is not None else 0.0
-        t_prev = ti
-        estimate = est.add(ti, xi)
-        if estimate is None:
-            continue
-        rows.append(i)
-        ts.append(ti)
-        xs.append(estimate[0])
-        vs.append(estimate[1])
-        ws.append(weight)
-        speeds.append(est.onset_speed)
-    d = np.shape(x)[1]
-    return CausalSamples(
-        rows=np.asarray(rows, dtype=np.int64),
-        t=np.asarray(ts, dtype=float),
-        x=np.asarray(xs, dtype=float).reshape(-1, d),
-        v=np.asarray(vs, dtype=float).reshape(-1, d),
-        weights=np.asarray(ws, dtype=float),
-        onset_speed=np.asarray(speeds, dtype=float),
-    )
+    """The samples of an observation (NaN rows unseen) that have a causal estimate, with
+    the recognizer's weights: :func:`clp.recognition.causal_samples`, the same pass the
+    CLP recognizer makes."""
+    return recognition_causal_samples(t, x, smoothing).estimated()
 
 
 def onset_threshold(model_set: ModelSet, config: RecognitionConfig) -> float:
