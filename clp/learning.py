@@ -312,17 +312,17 @@ class ModelSet:
     """Speed (m/s) that marks the start and end of a movement for this data."""
     training: TrainingConfig
     dataset_name: str = ""
-    online_onset_speed: float = 0.0
+    online_onset_speed: float | None = None
     """Speed of the causal onset fit that starts online observation: the
     offline onset speed, raised above the largest causal speed seen at rest in
     the training recordings (×1.25) so marker noise cannot start it (§V,
-    suggestion 1). 0 means ``onset_speed``."""
-    error_time_constant: float = 0.0
+    suggestion 1). None means ``onset_speed``."""
+    error_time_constant: float | None = None
     """τ (s) of the paper's recognizer (time weighting) chosen for this model set
-    on its training split (:func:`clp.tuning.tune`); 0 means the library's
+    on its training split (:func:`clp.tuning.tune`); None means the library's
     default (``clp.recognition.DEFAULT_ERROR_TIME_CONSTANT``)."""
-    error_path_constant: float = 0.0
-    """κ of the default recognizer (path weighting), chosen as τ; 0: the default."""
+    error_path_constant: float | None = None
+    """κ of the default recognizer (path weighting), chosen as τ; None: the default."""
     velocity_weight: float | None = None
     """c of the default recognizer, chosen as τ; None: the default."""
     time_scale: float = 1.0

@@ -152,9 +152,10 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         dims = int(manifest["dims"])
         onset_speed = float(manifest["onset_speed"])
         entries = manifest["models"]
+        # Absent, null or (in files written before they were optional) 0: not chosen.
         constants = {
-            name: float(manifest.get(name, 0.0))
-            for name in ("error_time_constant", "error_path_constant")
+            name: None if not manifest.get(name) else float(manifest[name])
+            for name in ("error_time_constant", "error_path_constant", "online_onset_speed")
         }
         time_scale = float(manifest.get("time_scale", 1.0))
         weight = manifest.get("velocity_weight")
@@ -163,9 +164,11 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         raise ValueError(f"{path}: missing or bad field ({exc})") from None
     if not (np.isfinite(time_scale) and time_scale > 0):
         raise ValueError(f"{path}: time_scale must be > 0, got {time_scale}")
-    for name, value in [*constants.items(), ("velocity_weight", velocity_weight or 0.0)]:
-        if not (np.isfinite(value) and value >= 0):
-            raise ValueError(f"{path}: {name} must be >= 0, got {value}")
+    for name, value in constants.items():
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{path}: {name} must be > 0 or null, got {value}")
+    if velocity_weight is not None and not (np.isfinite(velocity_weight) and velocity_weight >= 0):
+        raise ValueError(f"{path}: velocity_weight must be >= 0 or null, got {velocity_weight}")
     tuning = manifest.get("tuning")
     if tuning is not None and not isinstance(tuning, dict):
         raise ValueError(f"{path}: tuning must be an object or null")
@@ -210,7 +213,7 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         onset_speed=onset_speed,
         training=training,
         dataset_name=str(manifest.get("dataset", "")),
-        online_onset_speed=float(manifest.get("online_onset_speed", 0.0)),
+        online_onset_speed=constants["online_onset_speed"],
         error_time_constant=constants["error_time_constant"],
         error_path_constant=constants["error_path_constant"],
         velocity_weight=velocity_weight,

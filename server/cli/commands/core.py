@@ -352,7 +352,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     print(
         f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "
         f"{model_set.smoothing.causal_window_s:g} s, onset speed "
-        f"{model_set.online_onset_speed:.4g}; the paper's recognizer τ = {tau:g} s"
+        f"{model_set.online_onset_speed or model_set.onset_speed:.4g}; the paper's recognizer "
+        f"τ = {tau:g} s"
     )
     logger.info("wrote %s", args.out)
     return 0
