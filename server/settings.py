@@ -73,8 +73,16 @@ class Settings:
     """Largest uploaded recording file."""
     max_uploads: int = 200
     """Most recordings kept in ``uploads_dir`` (an upload beyond it is refused)."""
+    max_parallel_uploads: int = 2
+    """Uploads received and parsed at once (one per client); one more gets a 429."""
+    client_uploads_per_s: float = 4.0
+    """Uploads one client (address) may start per second; one sooner waits for its turn
+    (up to 2 s; beyond, a 429 after 1 s)."""
     cors_origins: tuple[str, ...] = ()
     """Origins allowed to call the API from other pages (none: CORS off)."""
+    max_pending_events: int = 256
+    """Events waiting for one WebSocket client (``state`` events coalesced: the latest
+    wins); more mean it does not read, and it is disconnected (close code 1008)."""
     max_connections: int = 256
     """Connections and WebSockets served at once; beyond, uvicorn answers 503."""
     recognize_workers: int = 2
@@ -108,11 +116,14 @@ class Settings:
             raise ValueError(f"recognize_workers must be >= 0, got {self.recognize_workers}")
         if not self.recognize_timeout_s > 0:
             raise ValueError(f"recognize_timeout_s must be > 0, got {self.recognize_timeout_s}")
+        if not self.client_uploads_per_s > 0:
+            raise ValueError(f"client_uploads_per_s must be > 0, got {self.client_uploads_per_s}")
         if self.max_request_samples < 2:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
         if not self.max_trajectory_s > 0:
             raise ValueError(f"max_trajectory_s must be > 0, got {self.max_trajectory_s}")
-        for name in ("max_body_bytes", "max_upload_bytes", "max_uploads", "max_connections"):
+        positive = ("max_body_bytes", "max_upload_bytes", "max_uploads", "max_connections")
+        for name in (*positive, "max_pending_events", "max_parallel_uploads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         object.__setattr__(self, "cors_origins", tuple(self.cors_origins))

@@ -19,6 +19,8 @@ import re
 import threading
 from pathlib import Path
 
+import numpy as np
+
 from clp.recordings import Recording, atomic_write_bytes, format_recording, fsync_folder
 from server.game.catalogue import UPLOADS, CatalogueEntry, label_from_name, parse_uploaded
 
@@ -77,6 +79,68 @@ def upload_name(filename: str) -> str:
     return stem
 
 
+class UploadReader:
+    """The limits of one upload checked as its bytes arrive, so that reading stops at the
+    first violation: more than ``max_bytes`` bytes (:class:`UploadTooLarge`) or more than
+    ``max_rows`` data rows (ValueError; a row is counted when its line ends). Nothing is
+    parsed here: counting line ends costs a pass over the bytes, parsing 40 times that.
+    """
+
+    def __init__(self, filename: str, max_bytes: int, max_rows: int) -> None:
+        self.name = upload_name(filename)
+        self.max_bytes = max_bytes
+        self.max_rows = max_rows
+        self.size = 0
+        self._line_ends = 0
+        self._chunks: list[bytes] = []
+
+    def feed(self, chunk: bytes) -> None:
+        """Take the next chunk of the body; raise at the first limit it passes."""
+        self.size += len(chunk)
+        if self.size > self.max_bytes:
+            raise UploadTooLarge(
+                f"the recording has more than the limit of {self.max_bytes} bytes "
+                f"(reading stopped at {self.size} bytes)"
+            )
+        self._line_ends += chunk.count(b"\n")
+        rows = self._line_ends - 1  # the first line is the header
+        if rows > self.max_rows:
+            raise ValueError(
+                f"{self.name}.csv: {rows} rows, more than the limit of {self.max_rows} "
+                "(reading stopped there)"
+            )
+        self._chunks.append(chunk)
+
+    def content(self) -> bytes:
+        """The bytes read, once the body is complete."""
+        return b"".join(self._chunks)
+
+
+def check_values(rec: Recording, where: str, max_coordinate: float, max_time: float) -> None:
+    """The rules the JSON routes apply to a trajectory, for an uploaded recording: 3-D,
+    the wrist seen at least once, time stamps within ±``max_time`` s and every seen
+    coordinate finite and within ±``max_coordinate`` m. ValueError naming the line."""
+    if rec.wrist.shape[1] != 3:
+        raise ValueError(
+            f"{where}: a {rec.wrist.shape[1]}-D recording; the game needs x, y and z "
+            "of every marker"
+        )
+    if np.isnan(rec.wrist).all():
+        raise ValueError(f"{where}: the wrist is never seen (every wrist cell is empty)")
+    if not np.all(np.abs(rec.t) <= max_time):
+        k = int(np.argmax(~(np.abs(rec.t) <= max_time)))
+        raise ValueError(f"{where} line {k + 2}: time {rec.t[k]:g} is not within ±{max_time:g} s")
+    for marker, a in {"wrist": rec.wrist, **rec.objects}.items():
+        bad = ~np.isnan(a) & ~(np.abs(a) <= max_coordinate)
+        if bad.any():
+            k = int(np.argmax(bad.any(axis=1)))
+            value = a[k][bad[k]][0]
+            raise ValueError(
+                f"{where} line {k + 2}: {marker} coordinate {value:g} is not a finite "
+                f"number within ±{max_coordinate:g} m"
+            )
+
+
 #: The store's writer: temporary file, fsync, rename, fsync of the folder.
 write_atomic = atomic_write_bytes
 
@@ -96,6 +160,8 @@ class UploadStore:
         max_rows: most samples (data rows) of a recording.
         max_duration_s: longest time span t[-1] − t[0] of a recording (s).
         max_files: most recordings stored; a save beyond it is refused.
+        max_coordinate: largest |coordinate| of a marker (m), as the JSON routes allow.
+        max_time: largest |time stamp| (s), as the JSON routes allow.
     """
 
     def __init__(
@@ -105,12 +171,16 @@ class UploadStore:
         max_rows: int = 6_000,
         max_duration_s: float = 60.0,
         max_files: int = 200,
+        max_coordinate: float = 100.0,
+        max_time: float = 1e10,
     ) -> None:
         self.folder = Path(folder)
         self.max_bytes = max_bytes
         self.max_rows = max_rows
         self.max_duration_s = max_duration_s
         self.max_files = max_files
+        self.max_coordinate = max_coordinate
+        self.max_time = max_time
         self._lock = threading.Lock()  # one check-then-write at a time: name clash and count
         self._remove_stale_temp_files()
 
@@ -155,8 +225,9 @@ class UploadStore:
         Raises:
             UploadTooLarge: more than ``max_bytes``.
             ValueError: a bad name, not UTF-8, a malformed CSV (the message
-                names the line), more than ``max_rows`` rows or longer than
-                ``max_duration_s``.
+                names the line), more than ``max_rows`` rows, longer than
+                ``max_duration_s``, or values the JSON routes refuse
+                (:func:`check_values`).
             UploadConflict: a recording of that name is stored.
             UploadsFull: ``max_files`` recordings are stored.
         """
@@ -166,6 +237,7 @@ class UploadStore:
                 f"{self.max_bytes} bytes"
             )
         name = upload_name(filename)
+        UploadReader(filename, self.max_bytes, self.max_rows).feed(content)  # before parsing
         rec = parse_uploaded(content, f"{name}.csv")
         if rec.n_samples > self.max_rows:
             raise ValueError(
@@ -176,6 +248,7 @@ class UploadStore:
                 f"{name}.csv: lasts {rec.duration:g} s, longer than the limit of "
                 f"{self.max_duration_s:g} s"
             )
+        check_values(rec, f"{name}.csv", self.max_coordinate, self.max_time)
         data = format_recording(rec).encode("utf-8")
         path = self.folder / f"{name}.csv"
         with self._lock:

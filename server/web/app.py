@@ -34,6 +34,7 @@ from server.web import openapi
 from server.web.middleware import BodyLimit, RecognizeFastPath
 from server.web.routers import models, pages, recognition, recordings, sessions
 from server.web.routers.deps import AppState
+from server.web.schemas import MAX_COORDINATE, MAX_TIME
 from server.web.workers import RecognitionWorkers, warm_up
 
 logger = logging.getLogger(__name__)
@@ -95,6 +96,8 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             max_rows=settings.max_request_samples,
             max_duration_s=settings.max_trajectory_s,
             max_files=settings.max_uploads,
+            max_coordinate=MAX_COORDINATE,
+            max_time=MAX_TIME,
         )
         catalogue = Catalogue(settings.recordings_dir, uploads)
         state = AppState(settings, ms, manager, catalogue, uploads=uploads)

@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, str] = {
     "sim": "real-time factor of the simulated iCub (MuJoCo + Pinocchio IK + CLP control)",
     "server": "game server: POST /api/recognize under 20 clients, 100-Hz loop late ticks",
     "soak": "game server: memory, threads and descriptors while clients come and go for minutes",
+    "uploads": "game server: /api/health and memory while 8 clients post 1-MiB CSVs",
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Annotated, Protocol
 
+import anyio
 from fastapi import Depends, HTTPException, Request, WebSocket
 from fastapi.exceptions import RequestValidationError
 
@@ -45,11 +46,19 @@ class AppState:
     uploads: UploadStore | None = None
     sockets: set[str] = field(default_factory=set)
     """Sessions with a WebSocket driving them (one at a time)."""
+    uploading: set[str] = field(default_factory=set)
+    """Clients (by address) with an upload being received or parsed (one each)."""
+    upload_turns: dict[str, float] = field(default_factory=dict)
+    """When each client may start its next upload (``time.monotonic()``)."""
+    upload_threads: anyio.CapacityLimiter = field(init=False)
+    """The threads that parse uploads (``max_parallel_uploads``), apart from the pool
+    of the other routes."""
     limits: Limits = field(init=False)
     """What a request may hold (settings and the model set)."""
 
     def __post_init__(self) -> None:
         s = self.settings
+        self.upload_threads = anyio.CapacityLimiter(s.max_parallel_uploads)
         self.limits = request_limits(self.model_set, s.max_request_samples, s.max_trajectory_s)
 
 

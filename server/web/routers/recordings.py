@@ -3,15 +3,20 @@
 
 from __future__ import annotations
 
+import asyncio
 import logging
+import math
+import time
 
+import anyio
+import anyio.to_thread
 from fastapi import APIRouter, HTTPException, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import ClientDisconnect
 
 from server.game.catalogue import CatalogueEntry
-from server.game.uploads import UploadConflict, UploadsFull, UploadTooLarge
-from server.web.routers.deps import State, invalid
+from server.game.uploads import UploadConflict, UploadReader, UploadsFull, UploadTooLarge
+from server.web.routers.deps import AppState, State
 from server.web.schemas import ErrorOut, RecordingOut, error_responses
 
 logger = logging.getLogger(__name__)
@@ -44,25 +49,68 @@ def list_recordings(state: State, split: str | None = None) -> list[RecordingOut
     return [_out(e) for e in state.catalogue.ordered() if split is None or e.split == split]
 
 
-async def _read_body(request: Request, limit: int) -> bytes:
-    """The request body, read as it streams in; 413 as soon as it exceeds ``limit`` bytes."""
-    too_large = HTTPException(413, f"the recording has more than the limit of {limit} bytes")
+#: Sent with a refusal made before the whole body was read: the connection is closed
+#: rather than drained, so that a refused upload costs the server no more bytes.
+_CLOSE = {"Connection": "close"}
+
+
+async def _read_body(request: Request, reader: UploadReader) -> bytes:
+    """The request body, checked as it streams in (``UploadReader``): a 413 or 422 at the
+    first limit it passes, without reading the rest."""
     declared = request.headers.get("content-length", "")
-    if declared.isdigit() and int(declared) > limit:
+    if declared.isdigit() and int(declared) > reader.max_bytes:
         raise HTTPException(
-            413, f"the recording has {declared} bytes, more than the limit of {limit} bytes"
+            413,
+            f"the recording has {declared} bytes, more than the limit of {reader.max_bytes} bytes",
+            headers=_CLOSE,
         )
-    chunks: list[bytes] = []
-    size = 0
     try:
         async for chunk in request.stream():
-            size += len(chunk)
-            if size > limit:
-                raise too_large
-            chunks.append(chunk)
+            try:
+                reader.feed(chunk)
+            except ValueError as exc:
+                raise _refusal(exc, headers=_CLOSE) from None
     except ClientDisconnect:
         raise HTTPException(400, "the client left before sending the whole recording") from None
-    return b"".join(chunks)
+    return reader.content()
+
+
+def _refusal(exc: ValueError, headers: dict[str, str] | None = None) -> HTTPException:
+    status = _STATUS.get(type(exc), 422)
+    if status == 422:  # shaped as the app's other validation errors
+        detail: object = [{"loc": ["body"], "msg": str(exc), "type": "value_error"}]
+        return HTTPException(422, detail, headers=headers)
+    return HTTPException(status, str(exc), headers=headers)
+
+
+#: Longest wait for a client's turn to upload; a turn further away gets a 429.
+MAX_TURN_WAIT_S = 2.0
+#: A 429 for a client over its rate is answered this late, so that a client sending
+#: back to back is slowed to a few requests a second whatever it does.
+TARPIT_S = 1.0
+
+
+async def _wait_for_turn(state: AppState, client: str) -> None:
+    """Pace the uploads of one client: they start at least ``1 / client_uploads_per_s``
+    apart; one that comes sooner waits for its turn (reading none of its body) if that is
+    within ``MAX_TURN_WAIT_S``, and otherwise gets a 429 after ``TARPIT_S``."""
+    now = time.monotonic()
+    turns = state.upload_turns
+    if len(turns) > 1000:  # forget the clients whose turn has passed
+        for key in [k for k, t in turns.items() if t < now]:
+            del turns[key]
+    turn = max(now, turns.get(client, now))
+    if turn - now > MAX_TURN_WAIT_S:
+        await asyncio.sleep(TARPIT_S)
+        rate = state.settings.client_uploads_per_s
+        raise HTTPException(
+            429,
+            f"too many uploads from this client: at most {rate:g} a second; try again shortly",
+            headers={"Retry-After": str(math.ceil(turn - now)), **_CLOSE},
+        )
+    turns[client] = turn + 1.0 / state.settings.client_uploads_per_s
+    if turn > now:
+        await asyncio.sleep(turn - now)
 
 
 @router.post(
@@ -77,7 +125,7 @@ async def _read_body(request: Request, limit: int) -> bytes:
         }
     },
     responses={
-        **error_responses(400, 409, 413, 422, 503),
+        **error_responses(400, 409, 413, 422, 429, 503),
         409: {"model": ErrorOut, "description": "That name is taken, or the store is full"},
         507: {"model": ErrorOut, "description": "The disk refused the write"},
     },
@@ -94,17 +142,35 @@ async def upload_recording(
     store = state.uploads
     if store is None:
         raise HTTPException(503, "this server keeps no uploads")
-    body = await _read_body(request, store.max_bytes)
     try:
-        entry = await run_in_threadpool(store.save, name, body)
+        reader = UploadReader(name, store.max_bytes, store.max_rows)
     except ValueError as exc:
-        status = _STATUS.get(type(exc))
-        if status is None:
-            raise invalid(("body",), str(exc)) from None
-        raise HTTPException(status, str(exc)) from None
+        raise _refusal(exc) from None
+    client = request.client.host if request.client is not None else ""
+    await _wait_for_turn(state, client)
+    if client in state.uploading:
+        raise HTTPException(
+            429,
+            "this client already has an upload in progress; send one at a time",
+            headers={"Retry-After": "1", **_CLOSE},
+        )
+    if len(state.uploading) >= state.settings.max_parallel_uploads:
+        raise HTTPException(
+            429,
+            f"the server is receiving {len(state.uploading)} uploads, its limit; try again shortly",
+            headers={"Retry-After": "1", **_CLOSE},
+        )
+    state.uploading.add(client)
+    try:
+        body = await _read_body(request, reader)
+        entry = await anyio.to_thread.run_sync(store.save, name, body, limiter=state.upload_threads)
+    except ValueError as exc:
+        raise _refusal(exc) from None
     except OSError as exc:  # e.g. the disk is full; the store wrote nothing visible
         logger.error("storing upload %r: %s", name, exc)
         raise HTTPException(507, "the server could not store the recording") from None
+    finally:
+        state.uploading.discard(client)
     return _out(entry)
 
 

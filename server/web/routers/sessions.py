@@ -26,19 +26,22 @@ session is closed when its WebSocket disconnects.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
+import logging
 import math
 from typing import Any
 
 import numpy as np
+import orjson
 from fastapi import APIRouter, HTTPException, Response, WebSocket, WebSocketDisconnect
 
 from clp.evaluation import Condition
 from clp.recognition import hypothesis_labels
-from server.game.events import Closed, Error, GameEvent
+from server.game.events import Closed, Error, GameEvent, GameState
 from server.game.messages import End, Sample, SessionInput, Start, Threshold
-from server.game.sessions import Session, SessionsFull
+from server.game.sessions import Session, SessionsFull, log_tag
 from server.web.routers.deps import AppState, State, get_ws_state, invalid
 from server.web.schemas import (
     MAX_COORDINATE,
@@ -51,6 +54,7 @@ from server.web.schemas import (
     error_responses,
 )
 
+logger = logging.getLogger(__name__)
 router = APIRouter(prefix="/api", tags=["sessions"])
 
 
@@ -158,7 +162,11 @@ def replay(session_id: str, body: ReplayRequest, state: State) -> SessionOut:
 
 
 def _finite(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, int):  # compared as an int: float() of a 400-digit one overflows
+        return abs(value) <= 1e300
+    return isinstance(value, float) and math.isfinite(value)
 
 
 def _position(value: Any, what: str) -> tuple[float, float, float]:
@@ -199,7 +207,7 @@ def parse_message(msg: Any, limits: Limits | None = None) -> list[SessionInput]:
     if not isinstance(msg, dict):
         raise ValueError("each message must be a JSON object")
     kind = msg.get("type", "sample")
-    if kind not in _KEYS:
+    if not isinstance(kind, str) or kind not in _KEYS:
         raise ValueError(f"unknown message type {kind!r}; known: {sorted(_KEYS)}")
     extra = sorted(set(msg) - _KEYS[kind])
     if extra:
@@ -286,16 +294,20 @@ class StreamCheck:
 async def session_socket(websocket: WebSocket, session_id: str) -> None:
     """Stream marker samples in, receive the game's events out (see the module's docstring)."""
     state = get_ws_state(websocket)
+    refusal = None
     try:
         session = state.sessions.get(session_id)
     except KeyError:
-        await websocket.close(code=4404, reason=f"no session {session_id!r}")
-        return
-    if session.kind != "api":
-        await websocket.close(code=4409, reason="a browser's session is played in the browser")
-        return
-    if session_id in state.sockets:
-        await websocket.close(code=4409, reason="the session is already driven by a connection")
+        refusal = (4404, "no such session")  # the id is not echoed: it may be half a secret
+    else:
+        if session.kind != "api":
+            refusal = (4409, "a browser's session is played in the browser")
+        elif session_id in state.sockets:
+            refusal = (4409, "the session is already driven by a connection")
+    if refusal is not None:
+        # Accepted first: a close before the handshake is an HTTP 403 without the code.
+        await websocket.accept()
+        await websocket.close(code=refusal[0], reason=refusal[1])
         return
     state.sockets.add(session_id)
     try:
@@ -304,20 +316,69 @@ async def session_socket(websocket: WebSocket, session_id: str) -> None:
         state.sockets.discard(session_id)
 
 
+class Outbox:
+    """One connection's events waiting to be sent, bounded.
+
+    A ``state`` event replaces the one still waiting (the latest snapshot wins);
+    other events queue. More than ``max_events`` waiting means the client does not
+    read: the outbox overflows, takes nothing more, and the connection is closed.
+    """
+
+    def __init__(self, max_events: int) -> None:
+        self.max_events = max_events
+        self.overflowed = False
+        self._events: collections.deque[GameEvent] = collections.deque()
+        self._ready = asyncio.Event()
+
+    def __len__(self) -> int:
+        return len(self._events)
+
+    def put(self, event: GameEvent) -> None:
+        """Queue an event (on the event loop's thread)."""
+        if self.overflowed:
+            return
+        if isinstance(event, GameState):
+            for waiting in self._events:
+                if isinstance(waiting, GameState):
+                    self._events.remove(waiting)
+                    break
+        self._events.append(event)
+        if len(self._events) > self.max_events:
+            self.overflowed = True
+            self._events.clear()
+        self._ready.set()
+
+    async def get(self) -> GameEvent | None:
+        """The next event; None once the outbox has overflowed."""
+        while not self._events and not self.overflowed:
+            self._ready.clear()
+            await self._ready.wait()
+        return None if self.overflowed else self._events.popleft()
+
+
 async def _drive(websocket: WebSocket, state: AppState, session_id: str, session: Session) -> None:
     """Relay one connection's messages to its session and the session's events back."""
     await websocket.accept()
     loop = asyncio.get_running_loop()
-    outbox: asyncio.Queue[GameEvent] = asyncio.Queue()
+    outbox = Outbox(state.settings.max_pending_events)
 
     def deliver(event: GameEvent) -> None:
-        loop.call_soon_threadsafe(outbox.put_nowait, event)
+        loop.call_soon_threadsafe(outbox.put, event)
 
     unsubscribe = session.subscribe(deliver)
 
     async def send() -> None:
         while True:
             event = await outbox.get()
+            if event is None:
+                reason = (
+                    f"the client is not reading: more than {outbox.max_events} events were waiting"
+                )
+                logger.warning("session %s: closed, %s", log_tag(session_id), reason)
+                with contextlib.suppress(Exception):
+                    # The close frame waits for room the client may never make.
+                    await asyncio.wait_for(websocket.close(code=1008, reason=reason), 1.0)
+                return
             await websocket.send_text(json.dumps(event.to_wire(), separators=(",", ":")))
             if isinstance(event, Closed):
                 await websocket.close(code=1000, reason=event.reason[:120])
@@ -327,11 +388,24 @@ async def _drive(websocket: WebSocket, state: AppState, session_id: str, session
 
     async def receive() -> None:
         while True:
-            text = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            text = message.get("text")
+            if text is None:
+                outbox.put(Error(message="binary frames are not accepted: send JSON as text"))
+                continue
             try:
-                items = parse_message(json.loads(text), state.limits)
-            except (ValueError, json.JSONDecodeError) as exc:
-                outbox.put_nowait(Error(message=str(exc)))
+                items = parse_message(orjson.loads(text), state.limits)
+            except orjson.JSONDecodeError as exc:  # also NaN, Infinity, depth over 1024
+                outbox.put(Error(message=f"the message is not JSON: {exc}"))
+                continue
+            except ValueError as exc:
+                outbox.put(Error(message=str(exc)))
+                continue
+            except Exception as exc:  # a message must never end the connection
+                logger.warning("session %s: unreadable message: %r", log_tag(session_id), exc)
+                outbox.put(Error(message=f"the message could not be read ({type(exc).__name__})"))
                 continue
             accepted = []
             for item in items:
@@ -339,14 +413,14 @@ async def _drive(websocket: WebSocket, state: AppState, session_id: str, session
                     try:
                         stream.check(item.t)
                     except ValueError as exc:
-                        outbox.put_nowait(Error(message=str(exc)))
+                        outbox.put(Error(message=str(exc)))
                         continue
                 elif isinstance(item, Start | End):
                     stream.restart()
                 accepted.append(item)
             for item in accepted:
                 while not session.put_nowait(item):
-                    if session.closed:
+                    if session.closed or outbox.overflowed:
                         return
                     await asyncio.sleep(0.002)
 

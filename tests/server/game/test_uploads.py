@@ -494,3 +494,97 @@ def test_a_server_killed_mid_upload_keeps_the_stored_ones_and_no_partial_file(
             assert parse_recording(data.decode(), name).n_samples == 200
     finally:
         stop_server(proc)
+
+
+# ---------------------------------------------------------------- limits while reading
+
+
+def test_the_reader_stops_at_the_first_row_or_byte_over_the_limit():
+    from server.game.uploads import UploadReader
+
+    reader = UploadReader("R_LO_1.csv", max_bytes=10_000, max_rows=3)
+    reader.feed(b"t,wrist_x,wrist_y,wrist_z\n0,0,0,0\n")
+    reader.feed(b"0.01,0,0,0\n0.02,0,0,0\n")
+    with pytest.raises(ValueError, match="4 rows, more than the limit of 3"):
+        reader.feed(b"0.03,0,0,0\n")
+    reader = UploadReader("R_LO_1.csv", max_bytes=10, max_rows=3)
+    with pytest.raises(UploadTooLarge, match="more than the limit of 10 bytes"):
+        reader.feed(b"t,wrist_x,wrist_y")
+    with pytest.raises(ValueError, match="must be 1 to 64 letters"):
+        UploadReader("../x.csv", max_bytes=10, max_rows=3)
+
+
+def test_a_store_counts_rows_before_parsing(tmp_path, monkeypatch):
+    import server.game.uploads as uploads
+
+    def parse(*args: object) -> None:
+        raise AssertionError("parsed an upload over the row limit")
+
+    monkeypatch.setattr(uploads, "parse_uploaded", parse)
+    store = store_in(tmp_path, max_rows=100)
+    with pytest.raises(ValueError, match="200 rows, more than the limit of 100"):
+        store.save("R_LO_1.csv", csv(reach(200)))
+
+
+def _with_wrist(rec: Recording, wrist: np.ndarray) -> bytes:
+    return csv(Recording(rec.t, wrist, rec.objects))
+
+
+def test_upload_values_are_checked_as_the_json_routes_check_them(upload_client, tmp_path):
+    rec = reach()
+    huge = rec.wrist.copy()
+    huge[5, 1] = 1e300
+    unseen = np.full_like(rec.wrist, np.nan)
+    flat = Recording(rec.t, rec.wrist[:, :2], {k: v[:, :2] for k, v in rec.objects.items()})
+    infinite = csv(rec).replace(b"\n0.05,", b"\n0.05,inf,", 1)
+    cases = [
+        (_with_wrist(rec, huge), "line 7: wrist coordinate 1e+300 is not a finite number"),
+        (_with_wrist(rec, unseen), "the wrist is never seen"),
+        (csv(flat), "a 2-D recording; the game needs x, y and z"),
+    ]
+    for content, message in cases:
+        r = post(upload_client, "R_LO_1", content)
+        assert r.status_code == 422, r.text
+        assert message in r.json()["detail"][0]["msg"]
+    r = post(upload_client, "R_LO_1", infinite)
+    assert r.status_code == 422, r.text
+    assert not (tmp_path / "up").exists()
+
+
+def test_one_upload_at_a_time_per_client_and_a_few_in_all(model_set, tmp_path):
+    from server.settings import Settings
+    from server.web.live import LiveServer
+
+    settings = Settings(
+        scene=False, port=0, viser_port=0, recognize_workers=0, uploads_dir=tmp_path / "up"
+    ).replace(max_parallel_uploads=2)
+    body = csv(reach())
+    headers = {"content-type": "text/csv"}
+    with LiveServer(settings, model_set) as live:
+        state = live.app.state.clp
+        with socket.create_connection(("127.0.0.1", live.settings.port), timeout=10) as sock:
+            head = (
+                "POST /api/recordings?name=R_LO_a HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                f"Content-Type: text/csv\r\nContent-Length: {len(body)}\r\n\r\n"
+            )
+            sock.sendall(head.encode() + body[:100])
+            deadline = time.monotonic() + 10
+            while "127.0.0.1" not in state.uploading:
+                assert time.monotonic() < deadline, "the first upload never started"
+                time.sleep(0.01)
+            r = httpx.post(live.url + "api/recordings?name=R_LO_b", content=body, headers=headers)
+            assert r.status_code == 429 and "already has an upload in progress" in r.text
+            assert r.headers["retry-after"] == "1"
+            sock.sendall(body[100:])
+            assert sock.recv(100).startswith(b"HTTP/1.1 201")
+        deadline = time.monotonic() + 10
+        while state.uploading:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        state.uploading.update({"client-1", "client-2"})  # two other clients uploading
+        r = httpx.post(live.url + "api/recordings?name=R_LO_b", content=body, headers=headers)
+        assert r.status_code == 429 and "receiving 2 uploads, its limit" in r.text
+        state.uploading.clear()
+        r = httpx.post(live.url + "api/recordings?name=R_LO_b", content=body, headers=headers)
+        assert r.status_code == 201, r.text
+    assert sorted(p.name for p in (tmp_path / "up").iterdir()) == ["R_LO_a.csv", "R_LO_b.csv"]

@@ -175,8 +175,8 @@ def test_websocket_messages_are_validated(client):
     sid = client.post("/api/sessions", json={"events_every": 1000}).json()["id"]
     with client.websocket_connect(f"/api/sessions/{sid}/ws") as ws:
         cases = {
-            '{"t": NaN, "wrist": null}': "t must be a finite number",
-            '{"t": 0.1, "wrist": [Infinity, 0, 0]}': "wrist must be [x, y, z]",
+            '{"t": NaN, "wrist": null}': "the message is not JSON",
+            '{"t": 0.1, "wrist": [Infinity, 0, 0]}': "the message is not JSON",
             '{"t": 0.1, "wrist": [0, 0]}': "wrist must be [x, y, z]",
             '{"t": 0.1, "wrist": [0, 0, 1e9]}': "within ±100 m",
             '{"t": 1e300, "wrist": null}': "within ±1e+10 s",
@@ -189,7 +189,7 @@ def test_websocket_messages_are_validated(client):
             '{"type": "end", "realtime": "yes"}': '"realtime" must be true or false',
             '{"type": "sample", "t": 0.1, "wrist": null, "extra": 1}': "unknown fields ['extra']",
             '{"type": "warp"}': "unknown message type 'warp'",
-            "not json": "Expecting value",
+            "not json": "the message is not JSON: invalid literal",
         }
         for message, phrase in zip(cases.values(), _ws_errors(ws, list(cases)), strict=True):
             assert message in phrase, (message, phrase)
