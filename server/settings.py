@@ -83,6 +83,15 @@ class Settings:
     max_pending_events: int = 256
     """Events waiting for one WebSocket client (``state`` events coalesced: the latest
     wins); more mean it does not read, and it is disconnected (close code 1008)."""
+    header_timeout_s: float = 10.0
+    """A request's headers must be complete this long after the connection opened or the
+    previous response ended; otherwise a 408 and the connection is closed."""
+    body_timeout_s: float = 30.0
+    """A request's body must be complete this long after its headers; otherwise the
+    connection is closed."""
+    keep_alive_s: float = 5.0
+    """An idle keep-alive connection is closed after this long (uvicorn's
+    ``timeout_keep_alive``)."""
     max_connections: int = 256
     """Connections and WebSockets served at once; beyond, uvicorn answers 503."""
     recognize_workers: int = 2
@@ -118,6 +127,9 @@ class Settings:
             raise ValueError(f"recognize_timeout_s must be > 0, got {self.recognize_timeout_s}")
         if not self.client_uploads_per_s > 0:
             raise ValueError(f"client_uploads_per_s must be > 0, got {self.client_uploads_per_s}")
+        for name in ("header_timeout_s", "body_timeout_s", "keep_alive_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.max_request_samples < 2:
             raise ValueError(f"max_request_samples must be >= 2, got {self.max_request_samples}")
         if not self.max_trajectory_s > 0:
@@ -134,13 +146,18 @@ class Settings:
         return 1.0 / self.tick_hz
 
     def uvicorn_options(self) -> dict[str, object]:
-        """How uvicorn serves the app: this address, the limits, no ``Server`` header."""
+        """How uvicorn serves the app: this address, the limits, no ``Server`` header.
+
+        The header and body deadlines are the HTTP protocol's
+        (``server.web.protocol.timed_protocol``), which the caller adds as ``http``.
+        """
         return {
             "host": self.host,
             "port": self.port,
             "ws": "websockets-sansio",
             "ws_max_size": self.max_body_bytes,
             "limit_concurrency": self.max_connections,
+            "timeout_keep_alive": self.keep_alive_s,
             "server_header": False,
         }
 

@@ -19,6 +19,7 @@ import uvicorn
 from clp.learning import ModelSet
 from server.settings import Settings
 from server.web.app import create_app
+from server.web.protocol import timed_protocol
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -44,6 +45,7 @@ class LiveServer:
             self.app,
             log_level="warning",
             lifespan="on",
+            http=timed_protocol(self.settings.header_timeout_s, self.settings.body_timeout_s),
             **self.settings.uvicorn_options(),  # type: ignore[arg-type]
         )
         self.server = uvicorn.Server(config)

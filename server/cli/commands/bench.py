@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "server": "game server: POST /api/recognize under 20 clients, 100-Hz loop late ticks",
     "soak": "game server: memory, threads and descriptors while clients come and go for minutes",
     "uploads": "game server: /api/health and memory while 8 clients post 1-MiB CSVs",
+    "stalled": "game server: memory while a WebSocket client never reads, and after it leaves",
 }
 
 

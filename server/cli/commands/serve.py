@@ -56,6 +56,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from server.cli.commands.core import train_with_progress
     from server.settings import Settings
     from server.web.app import create_app
+    from server.web.protocol import timed_protocol
 
     root = logging.getLogger()
     if args.log_level is not None:
@@ -93,6 +94,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             workers=1,
             reload=False,
             log_level=level if level in ("debug", "info", "warning", "error") else "info",
+            http=timed_protocol(settings.header_timeout_s, settings.body_timeout_s),
             **settings.uvicorn_options(),  # type: ignore[arg-type]
         )
     finally:
