@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import re
 import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -31,7 +32,7 @@ from server.game.sessions import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
 from server.web import openapi
-from server.web.middleware import BodyLimit, RecognizeFastPath
+from server.web.middleware import BodyLimit, BodyRules, RecognizeFastPath
 from server.web.routers import models, pages, recognition, recordings, sessions
 from server.web.routers.deps import AppState
 from server.web.schemas import MAX_COORDINATE, MAX_TIME
@@ -63,6 +64,30 @@ class _App(FastAPI):
     def build_middleware_stack(self) -> ASGIApp:
         stack = super().build_middleware_stack()
         return stack if self.front is None else self.front(stack)
+
+
+def body_kinds(app: FastAPI) -> Callable[[str], str | None]:
+    """The media type each POST route's body must have (None: no body), as its OpenAPI
+    description declares it (``application/json`` for a pydantic body, ``text/csv`` for
+    an upload). Computed at the first request, when every route is in."""
+    table: list[tuple[re.Pattern[str], str]] = []
+
+    def build() -> None:
+        for template, item in app.openapi()["paths"].items():
+            content = item.get("post", {}).get("requestBody", {}).get("content", {})
+            if content:
+                pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+                table.append((re.compile(f"^{pattern}$"), next(iter(content))))
+
+    def kind_of(path: str) -> str | None:
+        if not table:
+            build()
+        for regex, kind in table:
+            if regex.match(path):
+                return kind
+        return None
+
+    return kind_of
 
 
 def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
@@ -176,6 +201,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
 
     def front(inner: ASGIApp) -> ASGIApp:
         outer: Any = RecognizeFastPath(inner, workers=running_workers)
+        outer = BodyRules(outer, kind_of=body_kinds(app))
         outer = BodyLimit(outer, max_bytes=settings.max_body_bytes)
         if settings.cors_origins:  # off by default: only pages of this origin call the API
             outer = CORSMiddleware(

@@ -163,3 +163,95 @@ class RecognizeFastPath:
             }
         )
         await send({"type": "http.response.body", "body": content})
+
+
+async def _answer(send: Any, status: int, detail: str) -> None:
+    body = orjson.dumps({"detail": detail})
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
+
+
+class BodyRules:
+    """What a POST body must be, by the route's kind (``kind_of(path)``: ``"application/json"``,
+    ``"text/csv"`` or None for a route without a body).
+
+    The media type must be the route's, else a 415: a cross-site page can send a
+    "simple" request (``text/plain``, a form, or no type at all) without asking,
+    but not an ``application/json`` one. A ``charset`` other than UTF-8 is a 400. A
+    JSON body must be UTF-8 (RFC 8259 §8.1), which Python's ``json.loads`` does not
+    check (it reads UTF-16 and UTF-32 too) but orjson in the recognition workers
+    does: so every JSON body is read here (within the body limit, which is outside)
+    and checked once, and a body that is not UTF-8 is a 400 on every route alike.
+    """
+
+    def __init__(self, app: Any, kind_of: Callable[[str], str | None]) -> None:
+        self.app = app
+        self.kind_of = kind_of
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] != "http" or scope["method"] != "POST":
+            await self.app(scope, receive, send)
+            return
+        path, root = scope["path"], scope.get("root_path", "")
+        if root and path.startswith(root):
+            path = path[len(root) :]
+        expected = self.kind_of(path)
+        if expected is None:
+            await self.app(scope, receive, send)
+            return
+        given = b""
+        for name, value in scope.get("headers", ()):
+            if name == b"content-type":
+                given = value
+        media, _, params = given.decode("latin-1").partition(";")
+        media = media.strip().lower()
+        if media != expected:
+            got = repr(media) if media else "no Content-Type"
+            await _answer(send, 415, f"POST {path} takes {expected}; got {got}")
+            return
+        for param in params.split(";"):
+            key, _, value = param.partition("=")
+            charset = value.strip().strip('"').lower()
+            if key.strip().lower() == "charset" and charset not in ("utf-8", "utf8"):
+                await _answer(send, 400, f"the body must be UTF-8; got charset {charset!r}")
+                return
+        if expected != "application/json":
+            await self.app(scope, receive, send)
+            return
+        chunks = []
+        while True:
+            message = await receive()
+            if message["type"] == "http.disconnect":
+                return  # the client left: nobody to answer
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        try:
+            body.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            hint = " (UTF-16 or UTF-32?)" if b"\x00" in body[:4] else ""
+            await _answer(send, 400, f"the body is not JSON in UTF-8{hint}: {exc}")
+            return
+        if b"\x00" in body[:4]:  # valid UTF-8, but a NUL cannot start JSON: UTF-16 or UTF-32
+            await _answer(send, 400, "the body is not JSON in UTF-8 (UTF-16 or UTF-32?)")
+            return
+        replayed = False
+
+        async def replay() -> Message:
+            nonlocal replayed
+            if not replayed:
+                replayed = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return dict(await receive())
+
+        await self.app(scope, replay, send)

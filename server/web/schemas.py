@@ -211,6 +211,7 @@ def error_responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         409: "The resource is in a state that does not allow this",
         429: "Every session slot is taken: retry after `Retry-After` seconds",
         413: "Request body over `Settings.max_body_bytes`",
+        415: "The body's Content-Type is not the route's (application/json, or text/csv)",
         422: "Invalid request: each problem named with its location",
         503: "Not available now (starting, full, or a worker stopped)",
         504: "The computation took longer than its deadline",

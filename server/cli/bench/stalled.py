@@ -62,7 +62,7 @@ def stalled(url: str, pid: int, args: argparse.Namespace) -> dict[str, Any]:
         http.get("/api/health")
     host, port = url.split("//")[1].rstrip("/").split(":")
     for _ in range(2):  # a session's first uses (threads' heaps, caches) are not growth
-        sid = http.post("/api/sessions").json()["id"]
+        sid = http.post("/api/sessions", json={}).json()["id"]
         with connect(f"ws://{host}:{port}/api/sessions/{sid}/ws") as ws:
             for m in [*recordings[0][:-1], json.dumps({"type": "end", "realtime": False})]:
                 ws.send(m)

@@ -56,7 +56,7 @@ def get_models(state: State) -> ModelsOut:
     "/generate",
     response_model=GenerateResponse,
     summary="Generate a reach with a learned CLP",
-    responses=error_responses(400, 413, 422, 503),
+    responses=error_responses(400, 413, 415, 422, 503),
 )
 def generate(body: GenerateRequest, state: State) -> GenerateResponse:
     """Run the action's CLP (eq. 5) open loop from the start state toward its goal on the object."""

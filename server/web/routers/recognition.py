@@ -22,7 +22,7 @@ _BODY = {
     "/recognize",
     response_model=RecognizeResponse,
     summary="Recognize the action in an observed wrist trajectory",
-    responses=error_responses(400, 413, 422, 503, 504),
+    responses=error_responses(400, 413, 415, 422, 503, 504),
     openapi_extra={"requestBody": _BODY},
 )
 async def recognize_trajectory(request: Request, state: State) -> Response:

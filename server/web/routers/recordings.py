@@ -125,7 +125,7 @@ async def _wait_for_turn(state: AppState, client: str) -> None:
         }
     },
     responses={
-        **error_responses(400, 409, 413, 422, 429, 503),
+        **error_responses(400, 409, 413, 415, 422, 429, 503),
         409: {"model": ErrorOut, "description": "That name is taken, or the store is full"},
         507: {"model": ErrorOut, "description": "The disk refused the write"},
     },

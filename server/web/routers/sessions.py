@@ -72,7 +72,7 @@ def _session(state: AppState, session_id: str) -> Session:
     status_code=201,
     response_model=SessionOut,
     summary="Open a game session driven over the WebSocket",
-    responses=error_responses(400, 413, 422, 429, 503),
+    responses=error_responses(400, 413, 415, 422, 429, 503),
 )
 def create_session(state: State, body: SessionCreate | None = None) -> SessionOut:
     """Open a game (its own robot and recognizer); play it through ``/api/sessions/{id}/ws``."""
@@ -145,7 +145,7 @@ def delete_session(session_id: str, state: State) -> Response:
     status_code=202,
     response_model=SessionOut,
     summary="Replay a recording in a browser's game",
-    responses=error_responses(400, 404, 409, 413, 422, 503),
+    responses=error_responses(400, 404, 409, 413, 415, 422, 503),
 )
 def replay(session_id: str, body: ReplayRequest, state: State) -> SessionOut:
     """Start replaying a recording in real time, as the page's Play button does."""

@@ -152,7 +152,7 @@ def test_nan_resets_only_that_session(client, caplog):
 
 
 def test_an_unstable_but_finite_state_resets_a_streamed_session(client):
-    sid = client.post("/api/sessions").json()["id"]
+    sid = client.post("/api/sessions", json={}).json()["id"]
     session = client.app.state.clp.sessions.get(sid)
     with client.websocket_connect(f"/api/sessions/{sid}/ws") as ws:
         ws.send_json({"type": "start", "name": "kick", "label": None})

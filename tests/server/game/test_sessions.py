@@ -71,18 +71,18 @@ def test_session_rejects_bad_input(client, body, message):
 
 
 def test_sessions_are_bounded(client):
-    ids = [client.post("/api/sessions").json()["id"] for _ in range(3)]
-    r = client.post("/api/sessions")
+    ids = [client.post("/api/sessions", json={}).json()["id"] for _ in range(3)]
+    r = client.post("/api/sessions", json={})
     assert r.status_code == 429
     assert "the server is full: 3 of 3 games" in r.json()["detail"]
     assert r.headers["retry-after"] == "10"
     client.delete(f"/api/sessions/{ids[0]}")
-    assert client.post("/api/sessions").status_code == 201
+    assert client.post("/api/sessions", json={}).status_code == 201
 
 
 def test_idle_sessions_are_closed(make_client):
     c = make_client(idle_timeout_s=0.2)
-    sid = c.post("/api/sessions").json()["id"]
+    sid = c.post("/api/sessions", json={}).json()["id"]
     manager = c.app.state.clp.sessions
     session = manager.get(sid)
     assert manager.reap() == []
@@ -95,7 +95,7 @@ def test_idle_sessions_are_closed(make_client):
 
 def test_the_reaper_runs_by_itself(make_client):
     c = make_client(idle_timeout_s=0.1)
-    c.post("/api/sessions")
+    c.post("/api/sessions", json={})
     deadline = time.monotonic() + 5
     while c.get("/api/health").json()["sessions"]:  # (GET /api/sessions/{id} would be activity)
         assert time.monotonic() < deadline, "the idle session was never reaped"
@@ -152,7 +152,7 @@ def test_unlabelled_stream_is_scored_by_the_nearest_goal(client, recognized_righ
 
 def test_undecided_stream(client, recognized_right):
     rec = recognized_right
-    sid = client.post("/api/sessions").json()["id"]
+    sid = client.post("/api/sessions", json={}).json()["id"]
     with client.websocket_connect(f"/api/sessions/{sid}/ws") as ws:
         ws.send_json({"type": "start", "name": "still", "label": rec.label})
         for k in range(50):
@@ -195,7 +195,7 @@ def test_replay_in_a_clocked_session(client, recognized_right):
     assert info["last_cycle"]["truth"] == recognized_right.label
     assert info["last_cycle"]["blinked"]
     assert info["ticks"] > 50 and info["loop"]["tick_ms_max"] > 0
-    api = client.post("/api/sessions").json()["id"]
+    api = client.post("/api/sessions", json={}).json()["id"]
     r = client.post(f"/api/sessions/{api}/replay", json={"recording": key})
     assert r.status_code == 409
     r = client.post(f"/api/sessions/{viewer.id}/replay", json={"recording": "nope/x"})

@@ -85,7 +85,8 @@ def test_every_body_over_2_mb_is_refused_before_it_is_read(client):
         for _ in range(MB2 // 65536 + 2):
             yield b" " * 65536
 
-    r = client.post("/api/recognize", content=chunks())
+    headers = {"content-type": "application/json"}
+    r = client.post("/api/recognize", content=chunks(), headers=headers)
     assert r.status_code == 413 and "too large" in r.json()["detail"]
     assert client.get("/api/health").json()["status"] == "ok"
 
@@ -220,7 +221,7 @@ def test_a_websocket_message_over_the_limit_closes_the_connection(model_set):
     with LiveServer(settings, model_set) as live:
         import httpx
 
-        sid = httpx.post(f"{live.url}api/sessions").json()["id"]
+        sid = httpx.post(f"{live.url}api/sessions", json={}).json()["id"]
         url = f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws"
         with connect(url) as ws:
             ws.send(json.dumps({"type": "samples", "t": [0.1] * 2000, "wrist": [None] * 2000}))

@@ -26,7 +26,7 @@ from server.settings import REPO, Settings
 
 def test_session_ids_are_unguessable_and_never_listed(client, caplog):
     caplog.set_level(logging.INFO, logger="server.game.sessions")
-    ids = [client.post("/api/sessions").json()["id"] for _ in range(3)]
+    ids = [client.post("/api/sessions", json={}).json()["id"] for _ in range(3)]
     assert len(set(ids)) == 3
     for sid in ids:
         # 16 random bytes, URL-safe base64: 128 bits.
@@ -43,7 +43,7 @@ def test_session_ids_are_unguessable_and_never_listed(client, caplog):
 
 
 def test_one_connection_drives_a_session(client):
-    sid = client.post("/api/sessions").json()["id"]
+    sid = client.post("/api/sessions", json={}).json()["id"]
     with client.websocket_connect(f"/api/sessions/{sid}/ws") as ws:
         with pytest.raises(WebSocketDisconnect) as refused:
             with client.websocket_connect(f"/api/sessions/{sid}/ws") as intruder:
@@ -80,8 +80,8 @@ def test_other_sessions_are_untouched_by_one_clients_requests(client, recognized
 
 def test_the_session_limit_holds_with_a_clear_message(make_client):
     c = make_client(max_sessions=2)
-    assert all(c.post("/api/sessions").status_code == 201 for _ in range(2))
-    r = c.post("/api/sessions")
+    assert all(c.post("/api/sessions", json={}).status_code == 201 for _ in range(2))
+    r = c.post("/api/sessions", json={})
     assert r.status_code == 429 and r.headers["retry-after"] == "10"
     assert "the server is full: 2 of 2 games are in progress" in r.json()["detail"]
     assert len(c.app.state.clp.sessions) == 2

@@ -90,7 +90,7 @@ def test_the_body_limit_and_cors_still_apply(make_client, recognized_right):
         yield body[:3000]
         yield body[3000:]
 
-    r = c.post("/api/recognize", content=chunks())
+    r = c.post("/api/recognize", content=chunks(), headers={"content-type": "application/json"})
     assert r.status_code == 413
     small = body_of(recognized_right)
     small = {**small, "t": small["t"][:80], "wrist": small["wrist"][:80]}
