@@ -120,6 +120,18 @@ class BodyLimit:
         await send({"type": "http.response.body", "body": body})
 
 
+async def read_body(receive: Any) -> bytes | None:
+    """The whole request body; None if the client left first."""
+    chunks = []
+    while True:
+        message = await receive()
+        if message["type"] == "http.disconnect":
+            return None
+        chunks.append(message.get("body", b""))
+        if not message.get("more_body", False):
+            return b"".join(chunks)
+
+
 class RecognizeFastPath:
     """``POST /api/recognize`` straight to the recognition workers, when they run.
 
@@ -143,15 +155,10 @@ class RecognizeFastPath:
         if pool is None:
             await self.app(scope, receive, send)
             return
-        chunks = []
-        while True:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                return  # the client left: nobody to answer
-            chunks.append(message.get("body", b""))
-            if not message.get("more_body", False):
-                break
-        status, content = await pool.recognize(b"".join(chunks))
+        body = await read_body(receive)
+        if body is None:
+            return  # the client left: nobody to answer
+        status, content = await pool.recognize(body)
         await send(
             {
                 "type": "http.response.start",
@@ -227,15 +234,9 @@ class BodyRules:
         if expected != "application/json":
             await self.app(scope, receive, send)
             return
-        chunks = []
-        while True:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                return  # the client left: nobody to answer
-            chunks.append(message.get("body", b""))
-            if not message.get("more_body", False):
-                break
-        body = b"".join(chunks)
+        body = await read_body(receive)
+        if body is None:
+            return  # the client left: nobody to answer
         try:
             body.decode("utf-8")
         except UnicodeDecodeError as exc:
