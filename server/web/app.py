@@ -31,7 +31,7 @@ from server.game.catalogue import Catalogue
 from server.game.sessions import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
-from server.web import openapi
+from server.web import log_redaction, openapi
 from server.web.middleware import BodyLimit, BodyRules, RecognizeFastPath
 from server.web.routers import models, pages, recognition, recordings, sessions
 from server.web.routers.deps import AppState
@@ -139,6 +139,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             )
         manager.start_reaper()
         openapi.install(app, ms.actions, ms.objects, settings.objects, settings.object_range_m)
+        redaction = log_redaction.install()
         app.state.clp = state
         # The 100-Hz loops wake every 10 ms; a short GIL switch interval (5 ms by
         # default) lets a waking loop take the interpreter from the scene pusher.
@@ -152,6 +153,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         try:
             yield
         finally:
+            log_redaction.uninstall(redaction)
             gc.unfreeze()
             sys.setswitchinterval(switch_interval)
             manager.close_all()
