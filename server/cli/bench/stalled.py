@@ -3,8 +3,9 @@
 Starts ``clp serve`` in a subprocess on free loopback ports (the default
 settings), opens an API session with a ``state`` event after every sample
 (``events_every`` 1) and, over a socket whose receive buffer is 4 KiB, streams
-the test recordings in real time (10 samples every 0.1 s, each recording
-between a ``start`` and an ``end``) for ``--seconds`` without reading a byte.
+the test recordings as fast as the server takes them (``--realtime``: 10
+samples every 0.1 s), each between a ``start`` and an ``end``, for
+``--seconds`` without reading a byte.
 Every second it reads the server process's RSS. Then the client closes its
 socket (without a close frame) and, after ``--settle-s``, the RSS is read again.
 
@@ -20,6 +21,7 @@ import argparse
 import json
 import logging
 import socket
+import threading
 import time
 from typing import Any
 
@@ -34,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_data_arguments(parser)
     parser.add_argument("--seconds", type=float, default=60.0, help="how long it never reads")
     parser.add_argument("--settle-s", type=float, default=10.0, help="wait after it leaves")
+    parser.add_argument(
+        "--realtime", action="store_true", help="send at 100 Hz (default: as fast as taken)"
+    )
 
 
 def _messages(dataset: str) -> list[list[str]]:
@@ -76,19 +81,26 @@ def stalled(url: str, pid: int, args: argparse.Namespace) -> dict[str, Any]:
     # recv() is never called: past its queue of 16 messages the client stops reading
     # from the socket, and the 4-KiB buffer fills.
     ws = connect(f"ws://{host}:{port}/api/sessions/{sid}/ws", sock=sock, ping_interval=None)
-    samples, peak, closed_at = [], out["rss_start_mb"], None
+    samples: list[float] = []
+    closed_at = None
+    sending = threading.Event()
+    sending.set()
+
+    def sampler() -> None:  # apart: a send may wait for the server for a while
+        while sending.is_set():
+            samples.append(rss_mb(pid))
+            time.sleep(1.0)
+
+    watcher = threading.Thread(target=sampler)
+    watcher.start()
     t0 = time.monotonic()
-    next_sample = t0
     try:
         while time.monotonic() - t0 < args.seconds and closed_at is None:
             for msgs in recordings:
                 for m in msgs:
                     ws.send(m)
-                    time.sleep(0.1)
-                    if time.monotonic() >= next_sample:
-                        peak = max(peak, rss_mb(pid))
-                        samples.append(rss_mb(pid))
-                        next_sample += 1.0
+                    if args.realtime:
+                        time.sleep(0.1)
                     if time.monotonic() - t0 >= args.seconds:
                         break
                 else:
@@ -96,6 +108,10 @@ def stalled(url: str, pid: int, args: argparse.Namespace) -> dict[str, Any]:
                 break
     except (ConnectionClosed, OSError):
         closed_at = round(time.monotonic() - t0, 1)
+    out["not_reading_s"] = round(time.monotonic() - t0, 1)
+    sending.clear()
+    watcher.join()
+    peak = max([out["rss_start_mb"], *samples])
     out["rss_peak_mb"] = peak
     out["rss_samples_mb"] = samples
     out["rss_growth_mb"] = round(peak - out["rss_start_mb"], 1)
@@ -124,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out))
         return 0
+    print(f"the client did not read for {out['not_reading_s']} s")
     print(
         f"server RSS: start {out['rss_start_mb']} MiB, peak while not reading "
         f"{out['rss_peak_mb']} MiB (+{out['rss_growth_mb']} MiB; target < 20), "
