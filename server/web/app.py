@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import re
 import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
@@ -30,10 +31,11 @@ from server.game.catalogue import Catalogue
 from server.game.sessions import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
-from server.web import openapi
-from server.web.middleware import BodyLimit, RecognizeFastPath
+from server.web import log_redaction, openapi
+from server.web.middleware import BodyLimit, BodyRules, RecognizeFastPath
 from server.web.routers import models, pages, recognition, recordings, sessions
 from server.web.routers.deps import AppState
+from server.web.schemas import MAX_COORDINATE, MAX_TIME
 from server.web.workers import RecognitionWorkers, warm_up
 
 logger = logging.getLogger(__name__)
@@ -62,6 +64,30 @@ class _App(FastAPI):
     def build_middleware_stack(self) -> ASGIApp:
         stack = super().build_middleware_stack()
         return stack if self.front is None else self.front(stack)
+
+
+def body_kinds(app: FastAPI) -> Callable[[str], str | None]:
+    """The media type each POST route's body must have (None: no body), as its OpenAPI
+    description declares it (``application/json`` for a pydantic body, ``text/csv`` for
+    an upload). Computed at the first request, when every route is in."""
+    table: list[tuple[re.Pattern[str], str]] = []
+
+    def build() -> None:
+        for template, item in app.openapi()["paths"].items():
+            content = item.get("post", {}).get("requestBody", {}).get("content", {})
+            if content:
+                pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+                table.append((re.compile(f"^{pattern}$"), next(iter(content))))
+
+    def kind_of(path: str) -> str | None:
+        if not table:
+            build()
+        for regex, kind in table:
+            if regex.match(path):
+                return kind
+        return None
+
+    return kind_of
 
 
 def create_app(settings: Settings | None = None, model_set: ModelSet | None = None) -> FastAPI:
@@ -95,6 +121,8 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             max_rows=settings.max_request_samples,
             max_duration_s=settings.max_trajectory_s,
             max_files=settings.max_uploads,
+            max_coordinate=MAX_COORDINATE,
+            max_time=MAX_TIME,
         )
         catalogue = Catalogue(settings.recordings_dir, uploads)
         state = AppState(settings, ms, manager, catalogue, uploads=uploads)
@@ -111,6 +139,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             )
         manager.start_reaper()
         openapi.install(app, ms.actions, ms.objects, settings.objects, settings.object_range_m)
+        redaction = log_redaction.install()
         app.state.clp = state
         # The 100-Hz loops wake every 10 ms; a short GIL switch interval (5 ms by
         # default) lets a waking loop take the interpreter from the scene pusher.
@@ -124,6 +153,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
         try:
             yield
         finally:
+            log_redaction.uninstall(redaction)
             gc.unfreeze()
             sys.setswitchinterval(switch_interval)
             manager.close_all()
@@ -173,6 +203,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
 
     def front(inner: ASGIApp) -> ASGIApp:
         outer: Any = RecognizeFastPath(inner, workers=running_workers)
+        outer = BodyRules(outer, kind_of=body_kinds(app))
         outer = BodyLimit(outer, max_bytes=settings.max_body_bytes)
         if settings.cors_origins:  # off by default: only pages of this origin call the API
             outer = CORSMiddleware(

@@ -85,7 +85,8 @@ def test_every_body_over_2_mb_is_refused_before_it_is_read(client):
         for _ in range(MB2 // 65536 + 2):
             yield b" " * 65536
 
-    r = client.post("/api/recognize", content=chunks())
+    headers = {"content-type": "application/json"}
+    r = client.post("/api/recognize", content=chunks(), headers=headers)
     assert r.status_code == 413 and "too large" in r.json()["detail"]
     assert client.get("/api/health").json()["status"] == "ok"
 
@@ -175,8 +176,8 @@ def test_websocket_messages_are_validated(client):
     sid = client.post("/api/sessions", json={"events_every": 1000}).json()["id"]
     with client.websocket_connect(f"/api/sessions/{sid}/ws") as ws:
         cases = {
-            '{"t": NaN, "wrist": null}': "t must be a finite number",
-            '{"t": 0.1, "wrist": [Infinity, 0, 0]}': "wrist must be [x, y, z]",
+            '{"t": NaN, "wrist": null}': "the message is not JSON",
+            '{"t": 0.1, "wrist": [Infinity, 0, 0]}': "the message is not JSON",
             '{"t": 0.1, "wrist": [0, 0]}': "wrist must be [x, y, z]",
             '{"t": 0.1, "wrist": [0, 0, 1e9]}': "within ±100 m",
             '{"t": 1e300, "wrist": null}': "within ±1e+10 s",
@@ -189,7 +190,7 @@ def test_websocket_messages_are_validated(client):
             '{"type": "end", "realtime": "yes"}': '"realtime" must be true or false',
             '{"type": "sample", "t": 0.1, "wrist": null, "extra": 1}': "unknown fields ['extra']",
             '{"type": "warp"}': "unknown message type 'warp'",
-            "not json": "Expecting value",
+            "not json": "the message is not JSON: invalid literal",
         }
         for message, phrase in zip(cases.values(), _ws_errors(ws, list(cases)), strict=True):
             assert message in phrase, (message, phrase)
@@ -220,7 +221,7 @@ def test_a_websocket_message_over_the_limit_closes_the_connection(model_set):
     with LiveServer(settings, model_set) as live:
         import httpx
 
-        sid = httpx.post(f"{live.url}api/sessions").json()["id"]
+        sid = httpx.post(f"{live.url}api/sessions", json={}).json()["id"]
         url = f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws"
         with connect(url) as ws:
             ws.send(json.dumps({"type": "samples", "t": [0.1] * 2000, "wrist": [None] * 2000}))
