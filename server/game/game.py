@@ -208,6 +208,31 @@ class SimulationFault:
     """The exception the tick raised, if that was the fault."""
 
 
+#: How many of the session's last cycles a snapshot carries (the viewer's history).
+HISTORY_SHOWN = 12
+
+
+@dataclass(frozen=True)
+class CycleVisuals:
+    """What a viewer draws of one cycle's observation (kept on show after it closes)."""
+
+    rollouts: Array
+    """Mental simulations, shape (n_steps, n_hypotheses, 3) (empty before onset)."""
+    observed: Array
+    """The observed wrist path (seen samples), shape (n, 3)."""
+    signals: Array
+    """Latest recognition signals, shape (n_hypotheses,)."""
+    decision: Decision | None
+    decision_point: Array | None
+    """The wrist's last seen position when Υ decided, shape (3,), or None."""
+    signal_t: Array
+    """Seconds since the onset of every sample since the onset, shape (m,)."""
+    signal_history: Array
+    """The recognition signals at those samples, shape (m, n_hypotheses)."""
+    decision_since_onset: float | None
+    """Seconds from the onset to Υ's decision, or None."""
+
+
 @dataclass(frozen=True)
 class GameSnapshot:
     """Everything a viewer shows, at one instant (immutable; safe to hand to another thread)."""
@@ -238,6 +263,16 @@ class GameSnapshot:
     objects: Mapping[str, Array]
     goals: Array
     """Goal of every hypothesis, shape (n_hypotheses, 3)."""
+    decision_point: Array | None = None
+    """Where the wrist was when Υ decided, shape (3,), or None."""
+    signal_t: Array = field(default_factory=lambda: np.zeros(0))
+    """Seconds since the onset of each observed sample, shape (m,)."""
+    signal_history: Array = field(default_factory=lambda: np.zeros((0, 0)))
+    """The recognition signals over the observation, shape (m, n_hypotheses)."""
+    decision_since_onset: float | None = None
+    """Seconds from the onset to Υ's decision, or None."""
+    history: tuple[CycleResult, ...] = ()
+    """The session's last cycles (at most ``HISTORY_SHOWN``), oldest first."""
 
 
 class Game:
@@ -273,7 +308,7 @@ class Game:
         self.sim_resets = 0
         """Times the simulation was reset after a fault."""
         self.last_fault: SimulationFault | None = None
-        self._shown: tuple[Array, Array, Array, Decision | None] | None = None
+        self._shown: CycleVisuals | None = None
         self._new_cycle("idle", None, None, False)
 
     # ---- configuration -----------------------------------------------------------
@@ -351,6 +386,9 @@ class Game:
         self._decision: Decision | None = None
         self._decision_fraction: float | None = None
         self._decided_at_robot_t: float | None = None
+        self._decision_point: Array | None = None
+        self._signal_t: list[float] = []
+        self._signal_rows: list[Array] = []
         self._blinked = False
         self._counter: str | None = None
         self._arm: str | None = None
@@ -387,6 +425,8 @@ class Game:
             events.append(Onset(t=float(t)))
             events.append(self._phase_event())
         if out.started:
+            self._signal_t.append(float(t))
+            self._signal_rows.append(out.signals)
             self._extend_simulation(float(t))
             self._track_stillness()
             if x is not None:
@@ -499,6 +539,7 @@ class Game:
 
     def _on_decision(self, d: Decision) -> list[GameEvent]:
         self._decision = d
+        self._decision_point = self._seen[-1].copy() if self._seen else None
         self.phase = "decided"
         if self._bounds is not None:
             onset, end = self._bounds
@@ -612,29 +653,47 @@ class Game:
             wrist=None if self.wrist is None else self.wrist.tolist(),
         )
 
-    def _visuals(self) -> tuple[Array, Array, Array, Decision | None]:
+    def _visuals(self) -> CycleVisuals:
         seen = np.asarray(self._seen) if self._seen else np.zeros((0, 3))
-        return self.recognizer.rollouts, seen, self._signals.copy(), self._decision
+        onset = self.recognizer.onset_time
+        n = len(self.recognizer.hypotheses)
+        if self._signal_rows and onset is not None:
+            signal_t = np.asarray(self._signal_t) - onset
+            history = np.asarray(self._signal_rows)
+        else:
+            signal_t, history = np.zeros(0), np.zeros((0, n))
+        return CycleVisuals(
+            rollouts=self.recognizer.rollouts,
+            observed=seen,
+            signals=self._signals.copy(),
+            decision=self._decision,
+            decision_point=self._decision_point,
+            signal_t=signal_t,
+            signal_history=history,
+            decision_since_onset=(
+                None if self._decision is None or onset is None else self._decision.t - onset
+            ),
+        )
 
     def snapshot(self) -> GameSnapshot:
         """The state for a viewer; until the next onset it still shows the last cycle."""
         robot = self.robot
         fraction = self._decision_fraction
         if self.recognizer.onset_time is None and self._shown is not None:
-            rollouts, seen, signals, decision = self._shown
+            shown = self._shown
             fraction = self.cycles[-1].fraction if self.cycles else None
         else:
-            rollouts, seen, signals, decision = self._visuals()
+            shown = self._visuals()
         return GameSnapshot(
             t=robot.time,
             phase=self.phase,
             robot_phase=robot.phase,
             labels=self.labels,
-            signals=signals,
+            signals=shown.signals,
             wrist=None if self.wrist is None else self.wrist.copy(),
-            observed=seen,
-            rollouts=rollouts,
-            decision=decision,
+            observed=shown.observed,
+            rollouts=shown.rollouts,
+            decision=shown.decision,
             decision_fraction=fraction,
             blinking=robot.blinking,
             eyelid_open=robot.eyelid_open,
@@ -646,4 +705,9 @@ class Game:
             last_cycle=self.cycles[-1] if self.cycles else None,
             objects={k: v.copy() for k, v in self.objects.items()},
             goals=self.goals.copy(),
+            decision_point=shown.decision_point,
+            signal_t=shown.signal_t,
+            signal_history=shown.signal_history,
+            decision_since_onset=shown.decision_since_onset,
+            history=tuple(self.cycles[-HISTORY_SHOWN:]),
         )

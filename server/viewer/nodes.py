@@ -3,9 +3,13 @@
 Scene frame: z up, x from the robot toward the actor, metres. Drawn: the
 iCub, posed link by link from MuJoCo (``server.viewer.meshes``; the eyelids
 are links, so the blink shows), the objects' labels, the actor's wrist marker
-and path, the eight hypotheses' mental simulations as coloured curves whose
-width and colour fade with their recognition signal, their goals, the robot's
-counter action goal, the decision above iCub's head, and the drag gizmo.
+and path, the eight hypotheses' mental simulations as curves in the colours of
+their signal bars (``server.viewer.panel.hypothesis_colour``) whose width and
+saturation follow their recognition signal — once Υ has decided, the decided
+one thick with its goal enlarged and the others thin —, their goals, the
+observed wrist trace with the decision moment marked on it, the robot's
+counter action goal, the decision above iCub's head, and the drag handle (a sphere
+around the marker that follows the pointer, ``server.viewer.camera.drag_target``).
 :meth:`SceneNodes.update` maps a snapshot to them; its caller holds
 ``client.atomic()``.
 """
@@ -26,10 +30,14 @@ from server.viewer.panel import hypothesis_colour
 Array = NDArray[np.float64]
 
 _BACKGROUND = np.array([235.0, 235.0, 235.0])
-#: Where the drag gizmo starts (and goes back to).
-MARKER_START = (0.45, 0.0, 0.12)
-_CAMERA_POSITION = (0.95, 0.62, 0.42)
-_CAMERA_LOOK_AT = (-0.12, 0.0, -0.02)
+#: Least share of its colour a curve keeps however weak its signal (so it reads as its bar).
+_MIN_SATURATION = 0.35
+_TRACE_COLOUR = (25, 25, 25)
+_DECISION_COLOUR = (255, 196, 0)
+_GOAL_RADIUS = 0.008
+#: Where the dragged marker starts (and goes back to): on the actor's side, in front
+#: of the left object (LO) at its height.
+MARKER_START = (0.45, -0.15, 0.0)
 
 
 def moved_links(
@@ -45,6 +53,28 @@ def moved_links(
     still = (np.abs(positions - last_positions) <= atol + rtol * np.abs(positions)).all(axis=1)
     still &= (np.abs(wxyz - last_wxyz) <= atol + rtol * np.abs(wxyz)).all(axis=1)
     return np.logical_not(still)
+
+
+def curve_styles(signals: Array, decided: int | None) -> list[tuple[float, float]]:
+    """(saturation in [0, 1], thickness in px) of each hypothesis' curve.
+
+    Before a decision both follow rs_i / max_j rs_j (eq. 12's signals relative to the
+    best); after it the decided curve is drawn thick and saturated and the others
+    thin at no more than half their colour.
+    """
+    top = float(np.max(signals)) if len(signals) else 0.0
+    relative = np.asarray(signals, float) / top if top > 0 else np.zeros(len(signals))
+    styles = []
+    for i, r in enumerate(relative):
+        saturation = _MIN_SATURATION + (1 - _MIN_SATURATION) * float(r)
+        thickness = 1.5 + 5.5 * float(r)
+        if decided is not None:
+            if i == decided:
+                saturation, thickness = 1.0, 9.0
+            else:
+                saturation, thickness = min(saturation, 0.5), min(thickness, 2.0)
+        styles.append((saturation, thickness))
+    return styles
 
 
 def _link_position(snap: GameSnapshot, name: str) -> Array | None:
@@ -74,8 +104,6 @@ class SceneNodes:
         goals: Array,
     ) -> None:
         scene = client.scene
-        client.camera.position = _CAMERA_POSITION
-        client.camera.look_at = _CAMERA_LOOK_AT
         self.bodies: dict[str, Any] = {}
         for i, part in enumerate(cached_geometry(model)):
             if part.body not in self.bodies:
@@ -100,7 +128,7 @@ class SceneNodes:
             self.goal_nodes.append(
                 scene.add_icosphere(
                     f"/hypotheses/{label}/goal",
-                    radius=0.008,
+                    radius=_GOAL_RADIUS,
                     color=hypothesis_colour(label),
                     position=tuple(goal),
                     cast_shadow=False,
@@ -121,21 +149,35 @@ class SceneNodes:
         self.path = scene.add_line_segments(
             "/actor/path",
             points=empty,
-            colors=(30, 30, 30),
-            thickness=2.5,
+            colors=_TRACE_COLOUR,
+            thickness=4.0,
             thickness_units="screen",
             visible=False,
+        )
+        self.decision_mark = scene.add_icosphere(
+            "/actor/decided_here",
+            radius=0.014,
+            color=_DECISION_COLOUR,
+            visible=False,
+            cast_shadow=False,
+        )
+        self.decision_mark_label = scene.add_label(
+            "/actor/decided_here/label", "", position=(0.0, 0.0, 0.035), visible=False
+        )
+        self.winner_label = scene.add_label(
+            "/hypotheses/winner", "", position=(0.0, 0.0, 0.0), visible=False
         )
         self.marker = scene.add_icosphere(
             "/actor/wrist", radius=0.02, color=(255, 160, 40), visible=False, cast_shadow=False
         )
-        self.gizmo = scene.add_transform_controls(
+        self.handle = scene.add_icosphere(
             "/actor/drag",
-            scale=0.18,
-            disable_rotations=True,
-            depth_test=False,
+            radius=0.03,
+            color=(255, 120, 0),
+            opacity=0.55,
             position=MARKER_START,
             visible=False,
+            cast_shadow=False,
         )
         self.robot_goal = scene.add_icosphere(
             "/robot_goal", radius=0.02, color=(40, 200, 90), wireframe=True, visible=False
@@ -182,7 +224,7 @@ class SceneNodes:
         self.marker.visible = snap.wrist is not None
         if snap.wrist is not None:
             self.marker.position = snap.wrist
-        path = snap.observed[:: max(1, len(snap.observed) // 80)]
+        path = snap.observed[:: max(1, len(snap.observed) // 150)]
         key = (len(snap.observed), snap.t if len(path) < 2 else float(path[-1, 0]))
         if key == self._last_path:
             return
@@ -195,39 +237,66 @@ class SceneNodes:
 
     def _update_hypotheses(self, snap: GameSnapshot) -> None:
         rollouts = snap.rollouts
+        decided = None if snap.decision is None else snap.decision.index
         key: tuple[Any, ...] = (
             len(rollouts),
             tuple(np.round(snap.signals, 3)),
             rollouts[:1].tobytes(),
+            decided,
         )
         if len(rollouts) < 2:
-            key = (0, (), 0)
+            key = (0, (), 0, None)
         if key == self._last_curves:
             return
         self._last_curves = key
+        self._update_goals(decided)
         if len(rollouts) < 2:
             for curve in self.curves:
                 curve.visible = False
+            self.winner_label.visible = False
             return
         pts = rollouts[:: max(1, len(rollouts) // 60)]
         if len(pts) < 2:
             pts = rollouts
-        top = float(snap.signals.max()) or 1.0
-        for i, (curve, label) in enumerate(zip(self.curves, snap.labels, strict=True)):
-            strength = float(snap.signals[i]) / top
+        for i, (style, curve, label) in enumerate(
+            zip(curve_styles(snap.signals, decided), self.curves, snap.labels, strict=True)
+        ):
+            saturation, thickness = style
             colour = np.asarray(hypothesis_colour(label), float)
-            faded = strength * colour + (1 - strength) * _BACKGROUND
+            shade = saturation * colour + (1 - saturation) * _BACKGROUND
             p = pts[:, i, :]
             curve.points = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)
-            curve.colors = np.broadcast_to(faded.astype(np.uint8), (len(p) - 1, 2, 3)).copy()
-            curve.thickness = 1.0 + 5.0 * strength
+            # One colour per curve: viser draws per-vertex colour arrays washed out.
+            curve.colors = np.round(shade).astype(np.uint8)
+            curve.thickness = thickness
             curve.visible = True
+        if decided is None:
+            self.winner_label.visible = False
+        else:
+            self.winner_label.text = f"{snap.labels[decided]} (decided)"
+            self.winner_label.position = pts[-1, decided] + np.array([0.0, 0.0, 0.03])
+            self.winner_label.visible = True
+
+    def _update_goals(self, decided: int | None) -> None:
+        for i, node in enumerate(self.goal_nodes):
+            node.scale = 2.2 if i == decided else 1.0
 
     def _update_decision(self, snap: GameSnapshot) -> None:
         d = snap.decision
         head = _link_position(snap, "head")
         if head is not None:
             self.decision_label.position = head + np.array([0.0, 0.0, 0.22])
+        point = snap.decision_point
+        self.decision_mark.visible = d is not None and point is not None
+        self.decision_mark_label.visible = self.decision_mark.visible
+        if d is not None and point is not None:
+            self.decision_mark.position = point
+            when = (
+                ""
+                if snap.decision_fraction is None
+                else f" at {100 * snap.decision_fraction:.0f} %"
+            )
+            self.decision_mark_label.text = f"decided{when}"
         if d is None:
             self.decision_label.visible = False
             return

@@ -14,11 +14,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from clp.recordings import parse_label
 from server.game.catalogue import CatalogueEntry
 from server.game.events import CycleEnded
-from server.game.game import GameSnapshot
+from server.game.game import CycleResult, GameSnapshot
+
+Array = NDArray[np.float64]
 
 #: Colour of each action (actor's left, right, top, bottom); LO darker, RO lighter.
 ACTION_COLOURS: dict[str, tuple[int, int, int]] = {
@@ -83,6 +86,7 @@ def status_html(facts: ViewFacts, snap: GameSnapshot | None) -> str:
         "last-truth": "",
         "last-decision": "",
         "last-correct": "",
+        "blinking": "false" if snap is None else str(snap.blinking).lower(),
     }
     lines = []
     if snap is not None:
@@ -155,6 +159,100 @@ def score_html(snap: GameSnapshot | None) -> str:
         f"<b>Score</b>: {right} right · {wrong} wrong · {late} late · {undecided} undecided · "
         f"decided at {when} of the movement on average</div>"
     )
+
+
+def verdict(cycle: CycleResult) -> str:
+    """``right``, ``wrong``, ``late`` (decided after the reach had ended) or ``undecided``."""
+    if cycle.decision is None:
+        return "undecided"
+    if cycle.late:
+        return "late"
+    return "right" if cycle.correct else "wrong"
+
+
+_VERDICT_COLOURS = {"right": "#2a8a3a", "wrong": "#c0392b", "late": "#c07a00", "undecided": "#666"}
+
+
+def _percent(fraction: float | None) -> str:
+    return "—" if fraction is None else f"{100 * fraction:.0f} %"
+
+
+def summary_html(cycle: CycleResult | None) -> str:
+    """``#clp-summary``: the last round — truth, decision, its time as % of the movement
+    and the verdict (right, wrong, late or undecided); empty before the first round."""
+    if cycle is None:
+        return '<div id="clp-summary" data-verdict=""></div>'
+    v = verdict(cycle)
+    attrs = {
+        "index": cycle.index,
+        "truth": cycle.truth or "",
+        "decision": cycle.decision or "",
+        "percent": "" if cycle.fraction is None else f"{100 * cycle.fraction:.0f}",
+        "verdict": v,
+    }
+    data = " ".join(f'data-{k}="{html.escape(str(x))}"' for k, x in attrs.items())
+    answer = (
+        f"; iCub answered with {html.escape(cycle.counter_action)} ({cycle.arm} arm)"
+        if cycle.counter_action
+        else ""
+    )
+    return (
+        f'<div id="clp-summary" {data} role="status" style="font-size:0.85em;'
+        f'border-left:4px solid {_VERDICT_COLOURS[v]};padding:2px 6px;margin:4px 0">'
+        f"<b>Round {cycle.index}</b> ({html.escape(cycle.name)}): "
+        f'<span style="color:{_VERDICT_COLOURS[v]};font-weight:bold">{v}</span><br>'
+        f"truth <b>{html.escape(cycle.truth or 'unknown')}</b> · decision "
+        f"<b>{html.escape(cycle.decision or 'none')}</b> at {_percent(cycle.fraction)} "
+        f"of the movement{answer}</div>"
+    )
+
+
+def history_html(history: tuple[CycleResult, ...]) -> str:
+    """``#clp-history``: the session's last rounds, newest first, one table row each."""
+    rows = []
+    for c in reversed(history):
+        v = verdict(c)
+        rows.append(
+            f'<tr data-index="{c.index}" data-verdict="{v}"><td>{c.index}</td>'
+            f"<td>{html.escape(c.truth or '—')}</td><td>{html.escape(c.decision or '—')}</td>"
+            f"<td>{_percent(c.fraction)}</td>"
+            f'<td style="color:{_VERDICT_COLOURS[v]}">{v}</td></tr>'
+        )
+    body = "".join(rows) or '<tr><td colspan="5">No rounds yet.</td></tr>'
+    return (
+        '<table id="clp-history" style="font-size:0.8em;width:100%;border-collapse:collapse">'
+        '<caption style="text-align:left"><b>Rounds</b></caption>'
+        "<thead><tr><th>#</th><th>truth</th><th>decision</th><th>at</th><th>verdict</th>"
+        f"</tr></thead><tbody>{body}</tbody></table>"
+    )
+
+
+def signal_plot_data(
+    snap: GameSnapshot | None, n_labels: int, max_points: int = 200
+) -> tuple[Array, ...]:
+    """The signal plot's columns: time since the onset (s), the signals of every
+    hypothesis (eq. 12), and Υ's decision as a vertical line: a last column that is
+    NaN except 0 and 1 at two added samples, both at the decision's time.
+
+    Returns:
+        ``2 + n_labels`` float arrays of one length (at least 2), time increasing.
+    """
+    if snap is None or len(snap.signal_t) < 2:
+        return (np.array([0.0, 1.0]), *np.full((n_labels, 2), np.nan), np.full(2, np.nan))
+    n = len(snap.signal_t)
+    keep = np.arange(0, n, max(1, int(np.ceil(n / max_points))))
+    if keep[-1] != n - 1:
+        keep = np.append(keep, n - 1)
+    t, rows = snap.signal_t[keep], snap.signal_history[keep]
+    mark = np.full(len(t), np.nan)
+    td = snap.decision_since_onset
+    if snap.decision is not None and td is not None:
+        k = int(np.searchsorted(t, td))
+        at = snap.signal_history[min(int(np.searchsorted(snap.signal_t, td)), n - 1)]
+        t = np.insert(t, k, [td, td])
+        rows = np.insert(rows, k, [at, at], axis=0)
+        mark = np.insert(mark, k, [0.0, 1.0])
+    return (t, *rows.T, mark)
 
 
 def cycle_message(cycle: CycleEnded) -> str:

@@ -20,11 +20,13 @@ import threading
 import time
 from collections import deque
 
+import numpy as np
 import viser
 
 from server.game.catalogue import Catalogue
 from server.game.sessions import Session, SessionManager, SessionsFull, log_tag
 from server.settings import Settings
+from server.viewer.camera import OVERVIEW
 from server.viewer.view import ClientView
 
 logger = logging.getLogger(__name__)
@@ -57,6 +59,9 @@ class SceneServer:
         server.gui.configure_theme(control_width="large", show_logo=False, show_share_button=False)
         server.gui.main_panel.dock_right()
         server.scene.set_up_direction("+z")
+        server.initial_camera.position = OVERVIEW.position
+        server.initial_camera.look_at = OVERVIEW.look_at
+        server.initial_camera.fov = float(np.radians(OVERVIEW.fov_deg))
         server.scene.add_grid(
             "/floor", width=3.0, height=3.0, cell_size=0.25, position=(0, 0, -0.7)
         )

@@ -22,20 +22,37 @@ from clp.recordings import Recording
 from server.game.actors import DragActor
 from server.game.catalogue import UPLOADS, Catalogue
 from server.game.events import Blink, CycleEnded, DecisionMade, Error, GameEvent
+from server.game.game import GameSnapshot
 from server.game.sessions import Session
 from server.game.uploads import UPLOAD_SPLIT, UploadStore
 from server.settings import Settings
+from server.viewer.camera import (
+    FACE,
+    FACE_CUT_S,
+    OVERVIEW,
+    PRESETS,
+    CameraPose,
+    drag_target,
+)
 from server.viewer.nodes import MARKER_START, SceneNodes
 from server.viewer.panel import (
     ViewFacts,
     cycle_message,
     ended_markdown,
+    hex_colour,
+    history_html,
+    hypothesis_colour,
     option_key,
     recording_option,
     score_html,
+    signal_plot_data,
     signals_html,
     status_html,
+    summary_html,
 )
+
+#: Least time between two redraws of the signal plot (s): its data is resent whole.
+PLOT_PERIOD_S = 0.1
 
 logger = logging.getLogger(__name__)
 
@@ -59,12 +76,19 @@ class ClientView:
         self._blinks = 0
         self._last_html: dict[str, str] = {}
         self._decision_shown_at: float | None = None
+        # The camera pose to go back to after the cut to iCub's face, and when.
+        self._cut_back: tuple[float, CameraPose] | None = None
         self._message = "Choose an actor and press Play (or drag the marker)."
         self._closed = False
+        self._plot_key: tuple[Any, ...] = ()
+        self._plot_at = 0.0
         game = session.game
         self.labels = game.labels
         self.nodes = SceneNodes(client, game.robot.model, game.labels, game.objects, game.goals)
-        self.nodes.gizmo.on_update(self._on_drag)
+        self.apply_camera(OVERVIEW)
+        self._grab_offset = np.zeros(3)
+        self.nodes.handle.on_drag("left")(self._on_drag)
+        self.nodes.handle.on_drag("left", modifier="shift")(self._on_drag)
         self._build_gui()
         self._unsubscribe = session.subscribe(self._events.append)
 
@@ -80,7 +104,27 @@ class ClientView:
         )
         self.status_html = gui.add_html(status_html(self._facts(), None))
         self.signals_html = gui.add_html(signals_html(game.labels, None))
+        series = (
+            viser.uplot.Series(label="s since onset"),
+            *(
+                viser.uplot.Series(
+                    label=label, stroke=hex_colour(hypothesis_colour(label)), width=2
+                )
+                for label in game.labels
+            ),
+            viser.uplot.Series(label="Υ decided", stroke="#111111", width=2, dash=(6, 4)),
+        )
+        self.signal_plot = gui.add_uplot(
+            signal_plot_data(None, len(game.labels)),
+            series,
+            title="Recognition signals over the reach",
+            scales={"x": {"time": False}, "y": {"range": (0.0, 1.0)}},
+            legend={"show": False},
+            height=170,
+        )
+        self.summary_html = gui.add_html(summary_html(None))
         self.score_html = gui.add_html(score_html(None))
+        self.history_html = gui.add_html(history_html(()))
         with gui.add_folder("Actor"):
             self.mode = gui.add_dropdown(
                 "Actor", ("Mocap replay", "Drag the marker"), initial_value="Mocap replay"
@@ -115,6 +159,12 @@ class ClientView:
             self.back.on_click(lambda _: self._on_back())
             self.stop = gui.add_button("Stop (the actor leaves)", icon=viser.Icon.PLAYER_STOP)
             self.stop.on_click(lambda _: self._on_stop())
+        with gui.add_folder("Camera"):
+            self.camera_view = gui.add_dropdown(
+                "View", tuple(PRESETS), initial_value=next(iter(PRESETS))
+            )
+            self.camera_view.on_update(lambda _: self.apply_camera(PRESETS[self.camera_view.value]))
+            self.face_cut = gui.add_checkbox("Cut to iCub's face at the decision", True)
         with gui.add_folder("Recognizer", expand_by_default=False):
             self.threshold = gui.add_slider(
                 "Υ (threshold)", min=1.5, max=10.0, step=0.5, initial_value=game.threshold
@@ -210,31 +260,71 @@ class ClientView:
         self._show_remove()
         self.marker_visible.visible = dragging
         self.back.visible = dragging
-        self.nodes.gizmo.visible = dragging
+        self.nodes.handle.visible = dragging
         if dragging:
-            self._drag = self.session.drag(np.asarray(self.nodes.gizmo.position))
-            self._message = "Drag the orange marker's arrows toward an object's side."
+            self._drag = self.session.drag(np.asarray(self.nodes.handle.position))
+            self._message = (
+                "Drag the orange marker to an object's side: it follows the pointer on the "
+                "plane facing you (hold Shift: on the table's plane)."
+            )
         else:
             self._drag = None
             self.session.stop_actor()
 
-    def _on_drag(self, _: Any) -> None:
-        if self._drag is not None:
-            self._drag.move(np.asarray(self.nodes.gizmo.position))
-            self.session.touch()
+    async def _on_drag(self, event: viser.SceneNodeDragEvent[Any]) -> None:
+        # async: viser awaits these on its loop, so start, updates and end stay in order
+        handle = self.nodes.handle
+        if event.phase == "start":
+            self._grab_offset = np.asarray(handle.position) - np.asarray(event.start_position)
+            return
+        keep = float(handle.position[2]) if event.modifier == "shift" else None
+        target = drag_target(
+            self.client.camera.position, event.end_position, self._grab_offset, keep
+        )
+        if target is None or self._drag is None:
+            return
+        handle.position = target
+        self._drag.move(target)
+        self.session.touch()
 
     def _on_marker_visible(self) -> None:
         if self._drag is not None:
             self._drag.set_visible(self.marker_visible.value)
 
     def _on_back(self) -> None:
-        self.nodes.gizmo.position = MARKER_START
+        self.nodes.handle.position = MARKER_START
         if self._drag is not None:
             self._drag.move(np.asarray(MARKER_START))
 
     def _on_stop(self) -> None:
         self.session.stop_actor()
         self._message = "Stopped."
+
+    def apply_camera(self, pose: CameraPose) -> None:
+        """Move this client's camera to ``pose``."""
+        camera = self.client.camera
+        with self.client.atomic():
+            camera.fov = float(np.radians(pose.fov_deg))
+            camera.position = pose.position
+            camera.look_at = pose.look_at
+
+    def _current_camera(self) -> CameraPose:
+        camera = self.client.camera
+        try:
+            return CameraPose(
+                tuple(float(v) for v in camera.position),  # type: ignore[arg-type]
+                tuple(float(v) for v in camera.look_at),  # type: ignore[arg-type]
+                float(np.degrees(camera.fov)),
+            )
+        except (AssertionError, ValueError):  # the client has not reported its camera yet
+            return PRESETS[str(self.camera_view.value)]
+
+    def _cut_to_face(self) -> None:
+        if not self.face_cut.value or self._cut_back is not None:
+            return
+        back = self._current_camera()
+        self.apply_camera(FACE)
+        self._cut_back = (time.monotonic() + FACE_CUT_S, back)
 
     def _facts(self) -> ViewFacts:
         return ViewFacts(self.session.id, self.session.actor.kind, self._blinks, self._message)
@@ -250,11 +340,26 @@ class ClientView:
             return
         for event in self._drain():
             self._on_event(event)
+        if self._cut_back is not None and time.monotonic() >= self._cut_back[0]:
+            back = self._cut_back[1]
+            self._cut_back = None
+            self.apply_camera(back)
         with self.client.atomic():
             self.nodes.update(snap)
         self._set_html(self.status_html, "status", status_html(self._facts(), snap))
         self._set_html(self.signals_html, "signals", signals_html(snap.labels, snap))
         self._set_html(self.score_html, "score", score_html(snap))
+        self._set_html(self.summary_html, "summary", summary_html(snap.last_cycle))
+        self._set_html(self.history_html, "history", history_html(snap.history))
+        self._update_plot(snap)
+
+    def _update_plot(self, snap: GameSnapshot) -> None:
+        key = (len(snap.signal_t), snap.decision_since_onset, snap.cycles)
+        now = time.monotonic()
+        if key == self._plot_key or now - self._plot_at < PLOT_PERIOD_S:
+            return
+        self._plot_key, self._plot_at = key, now
+        self.signal_plot.data = signal_plot_data(snap, len(snap.labels))
 
     def _drain(self) -> list[GameEvent]:
         out = []
@@ -267,6 +372,7 @@ class ClientView:
             self._blinks += 1
         elif isinstance(event, DecisionMade):
             self._decision_shown_at = time.monotonic()
+            self._cut_to_face()
         elif isinstance(event, CycleEnded):
             self._message = cycle_message(event)
         elif isinstance(event, Error):

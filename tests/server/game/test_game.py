@@ -52,6 +52,17 @@ def test_a_recognized_reach_makes_icub_blink_and_answer(game, model_set, recogni
     snap = game.snapshot()  # the last cycle stays on show until the next onset
     assert snap.decision is not None and snap.decision.label == rec.label
     assert snap.rollouts.shape[1:] == (8, 3) and len(snap.observed) > 10
+    # what the viewer draws of it: the signals over time, the decision on the trace
+    assert snap.signal_history.shape == (len(snap.signal_t), 8) and len(snap.signal_t) > 10
+    assert snap.signal_t[0] >= 0 and np.all(np.diff(snap.signal_t) > 0)
+    np.testing.assert_allclose(snap.signal_history.sum(axis=1), 1.0, atol=1e-9)
+    assert 0 < snap.decision_since_onset < snap.signal_t[-1]
+    k = int(np.argmin(abs(snap.signal_t - snap.decision_since_onset)))
+    assert snap.signal_t[k] == pytest.approx(snap.decision_since_onset, abs=1e-9)
+    np.testing.assert_allclose(snap.signal_history[k], expected.signals, atol=1e-12)
+    seen = rec.wrist[(rec.t <= expected.t) & ~np.isnan(rec.wrist).any(axis=1)]
+    np.testing.assert_array_equal(snap.decision_point, seen[-1])
+    assert snap.history == (cycle,)
 
 
 def test_a_still_hand_leaves_the_cycle_undecided(game):

@@ -50,6 +50,7 @@ def test_the_status_before_any_snapshot():
         "last-truth": "",
         "last-decision": "",
         "last-correct": "",
+        "blinking": "false",
     }
     assert "Replaying &lt;R_LO_03&gt;." in status_html(FACTS, None)
 
@@ -112,3 +113,53 @@ def test_a_recording_option_gives_back_its_key(tmp_path):
     for action, obj in (("R", "LO"), (None, None)):
         entry = CatalogueEntry("uploads", "x_1", "upload", action, obj, tmp_path, None)
         assert option_key(recording_option(entry)) == "uploads/x_1"
+
+
+def test_the_round_summary_and_history_say_each_verdict():
+    from server.viewer.panel import history_html, summary_html, verdict
+
+    late = dataclasses.replace(CYCLE, index=2, fraction=1.2)
+    wrong = dataclasses.replace(CYCLE, index=3, decision="L(LO)")
+    undecided = dataclasses.replace(CYCLE, index=4, decision=None, decision_t=None, fraction=None)
+    assert [verdict(c) for c in (CYCLE, late, wrong, undecided)] == [
+        "right",
+        "late",
+        "wrong",
+        "undecided",
+    ]
+    attrs = data_attributes(summary_html(CYCLE))
+    assert attrs == {
+        "index": "1",
+        "truth": "R(LO)",
+        "decision": "R(LO)",
+        "percent": "30",
+        "verdict": "right",
+    }
+    assert data_attributes(summary_html(None)) == {"verdict": ""}
+    rows = re.findall(r'<tr data-index="(\d+)" data-verdict="(\w+)">', history_html((CYCLE, late)))
+    assert rows == [("2", "late"), ("1", "right")]  # newest first
+    assert "No rounds yet" in history_html(())
+
+
+def test_the_signal_plot_marks_the_decision_with_a_vertical_line(snapshot):
+    from server.viewer.panel import signal_plot_data
+
+    n = len(snapshot.labels)
+    empty = signal_plot_data(None, n)
+    assert len(empty) == n + 2 and all(len(c) == 2 for c in empty)
+    t = np.arange(500) * 0.01
+    history = np.tile(np.linspace(0, 1, n), (500, 1))
+    decision = Decision(index=0, action="L", object="LO", t=99.0, signals=history[0])
+    snap = dataclasses.replace(
+        snapshot,
+        signal_t=t,
+        signal_history=history,
+        decision=decision,
+        decision_since_onset=1.234,
+    )
+    cols = signal_plot_data(snap, n, max_points=100)
+    x, mark = cols[0], cols[-1]
+    assert len(x) <= 103 and np.all(np.diff(x) >= 0) and x[-1] == t[-1]
+    marked = np.flatnonzero(~np.isnan(mark))
+    assert list(mark[marked]) == [0.0, 1.0] and np.all(x[marked] == 1.234)
+    np.testing.assert_array_equal(cols[1 + n - 1][marked], [1.0, 1.0])

@@ -101,3 +101,31 @@ def test_a_viewer_leaving_while_its_game_is_built_leaves_no_session(client, monk
     release.set()
     connect.join(10)
     assert len(state.sessions) == 0 and scene.views() == []
+
+
+def test_curves_follow_their_signal_and_the_decided_one_stands_out():
+    from server.viewer.nodes import curve_styles
+
+    signals = np.array([0.1, 0.6, 0.3, 0.0])
+    before = curve_styles(signals, None)
+    saturation = [s for s, _ in before]
+    thickness = [w for _, w in before]
+    assert np.argsort(saturation).tolist() == np.argsort(signals).tolist()
+    assert np.argsort(thickness).tolist() == np.argsort(signals).tolist()
+    assert min(saturation) > 0.3 and max(saturation) == 1.0  # every curve reads as its colour
+    after = curve_styles(signals, decided=2)
+    assert after[2] == (1.0, max(w for _, w in after))
+    assert all(w < after[2][1] and s <= 0.5 for i, (s, w) in enumerate(after) if i != 2)
+    assert len(curve_styles(np.zeros(3), None)) == 3
+
+
+def test_camera_presets_look_at_the_scene():
+    import pytest
+
+    from server.viewer.camera import PRESETS, CameraPose
+
+    assert next(iter(PRESETS)) == "Overview" and "iCub's face" in PRESETS
+    for pose in PRESETS.values():
+        assert np.linalg.norm(np.subtract(pose.position, pose.look_at)) > 0.2
+    with pytest.raises(ValueError, match="fov_deg must be within"):
+        CameraPose((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), fov_deg=1.0)

@@ -96,6 +96,30 @@ class Browser:
                     raise RuntimeError(f"{method}: {reply['error']}")
                 return reply.get("result", {})
 
+    def set_viewport(self, width: int, height: int) -> None:
+        """Make the page's viewport exactly ``width`` × ``height`` CSS pixels (screenshots)."""
+        self.call(
+            "Emulation.setDeviceMetricsOverride",
+            width=width,
+            height=height,
+            deviceScaleFactor=1,
+            mobile=False,
+        )
+
+    def mouse(self, kind: str, x: float, y: float, buttons: int = 1, **extra: Any) -> None:
+        """One ``Input.dispatchMouseEvent`` (``mousePressed``, ``mouseMoved``,
+        ``mouseReleased``) at viewport pixel (x, y) with the left button."""
+        self.call(
+            "Input.dispatchMouseEvent",
+            type=kind,
+            x=x,
+            y=y,
+            button="left",
+            buttons=buttons,
+            clickCount=1 if kind != "mouseMoved" else 0,
+            **extra,
+        )
+
     def goto(self, url: str) -> None:
         """Navigate (does not wait for the page to settle: viser pages never go idle)."""
         self.call("Page.navigate", url=url)
