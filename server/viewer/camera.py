@@ -47,7 +47,7 @@ PRESETS: dict[str, CameraPose] = {
 }
 
 #: How long the view cuts to iCub's face at a decision (s): the blink takes ~0.3 s.
-FACE_CUT_S = 1.4
+FACE_CUT_S = 0.8
 
 
 Vector = Sequence[float] | NDArray[np.float64]

@@ -55,6 +55,43 @@ def moved_links(
     return np.logical_not(still)
 
 
+#: The blink is drawn closed at least this long (s): MuJoCo's lids close for ~0.15 s,
+#: shorter than a frame of a slow (software-rendered) browser.
+BLINK_SHOWN_S = 0.5
+_LIDS = ("l_eyelid", "r_eyelid")
+
+
+def quat_multiply(a: Array, b: Array) -> Array:
+    """Hamilton product of quaternions (wxyz), shape (4,)."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
+
+
+def quat_rotate(q: Array, v: Array) -> Array:
+    """``v`` rotated by the unit quaternion ``q`` (wxyz), shape (3,)."""
+    conj = q * np.array([1.0, -1.0, -1.0, -1.0])
+    return quat_multiply(quat_multiply(q, np.concatenate([[0.0], v])), conj)[1:]
+
+
+def relative_pose(parent: tuple[Array, Array], child: tuple[Array, Array]) -> tuple[Array, Array]:
+    """``T_parent_child`` from two world poses (position, wxyz)."""
+    conj = parent[1] * np.array([1.0, -1.0, -1.0, -1.0])
+    return quat_rotate(conj, child[0] - parent[0]), quat_multiply(conj, child[1])
+
+
+def compose_pose(parent: tuple[Array, Array], rel: tuple[Array, Array]) -> tuple[Array, Array]:
+    """``T_world_child = T_world_parent · T_parent_child`` (position, wxyz)."""
+    return parent[0] + quat_rotate(parent[1], rel[0]), quat_multiply(parent[1], rel[1])
+
+
 def curve_styles(signals: Array, decided: int | None) -> list[tuple[float, float]]:
     """(saturation in [0, 1], thickness in px) of each hypothesis' curve.
 
@@ -189,6 +226,16 @@ class SceneNodes:
         self._last_pose: tuple[tuple[str, ...], Array, Array] | None = None
         self._last_path: tuple[Any, ...] = ()
         self._last_curves: tuple[Any, ...] = ()
+        # The most closed lids of the current blink, in the head's frame, and until when
+        # (robot time) they are drawn so.
+        self._closed_lids: dict[str, tuple[Array, Array]] = {}
+        self._lids_open_at = -np.inf
+        self._closed_amount = np.inf
+
+    def blink_shown(self, snap: GameSnapshot) -> bool:
+        """Whether the lids are drawn closed at ``snap`` (a blink, held for
+        :data:`BLINK_SHOWN_S`)."""
+        return snap.blinking or snap.t < self._lids_open_at
 
     def update(self, snap: GameSnapshot) -> None:
         """Pose and props from ``snap``; what did not change is not sent."""
@@ -197,9 +244,32 @@ class SceneNodes:
         self._update_hypotheses(snap)
         self._update_decision(snap)
 
+    def _hold_blink(self, snap: GameSnapshot, positions: Array, wxyz: Array) -> None:
+        """Draw the lids as closed as they were in this blink until it has been shown long
+        enough (the head may move meanwhile: the lids are kept in its frame)."""
+        names = snap.robot.link_names
+        if "head" not in names or not all(lid in names for lid in _LIDS):
+            return
+        h = names.index("head")
+        head = (positions[h], wxyz[h])
+        if snap.blinking:
+            if snap.t >= self._lids_open_at:  # a new blink
+                self._closed_amount = np.inf
+            self._lids_open_at = max(self._lids_open_at, snap.t + BLINK_SHOWN_S)
+            if snap.eyelid_open <= self._closed_amount:
+                self._closed_amount = snap.eyelid_open
+                for lid in _LIDS:
+                    i = names.index(lid)
+                    self._closed_lids[lid] = relative_pose(head, (positions[i], wxyz[i]))
+        if snap.t < self._lids_open_at and self._closed_lids:
+            for lid, rel in self._closed_lids.items():
+                i = names.index(lid)
+                positions[i], wxyz[i] = compose_pose(head, rel)
+
     def _update_robot(self, snap: GameSnapshot) -> None:
         state = snap.robot
-        positions, wxyz = state.link_positions, state.link_wxyz
+        positions, wxyz = state.link_positions.copy(), state.link_wxyz.copy()
+        self._hold_blink(snap, positions, wxyz)
         last = self._last_pose
         if last is None or last[0] != state.link_names:
             last = (state.link_names, positions.copy(), wxyz.copy())

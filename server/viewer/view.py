@@ -9,7 +9,9 @@ then the panel's HTML (``server.viewer.panel``) where it changed.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -76,8 +78,10 @@ class ClientView:
         self._blinks = 0
         self._last_html: dict[str, str] = {}
         self._decision_shown_at: float | None = None
-        # The camera pose to go back to after the cut to iCub's face, and when.
+        # The camera pose to go back to after the cut to iCub's face, and when (the
+        # robot's clock, so the cut lasts as long in the game however the page lags).
         self._cut_back: tuple[float, CameraPose] | None = None
+        self._cut_pending = False
         self._message = "Choose an actor and press Play (or drag the marker)."
         self._closed = False
         self._plot_key: tuple[Any, ...] = ()
@@ -87,6 +91,7 @@ class ClientView:
         self.nodes = SceneNodes(client, game.robot.model, game.labels, game.objects, game.goals)
         self.apply_camera(OVERVIEW)
         self._grab_offset = np.zeros(3)
+        self._grab_camera = np.array(OVERVIEW.position)
         self.nodes.handle.on_drag("left")(self._on_drag)
         self.nodes.handle.on_drag("left", modifier="shift")(self._on_drag)
         self._build_gui()
@@ -163,7 +168,7 @@ class ClientView:
             self.camera_view = gui.add_dropdown(
                 "View", tuple(PRESETS), initial_value=next(iter(PRESETS))
             )
-            self.camera_view.on_update(lambda _: self.apply_camera(PRESETS[self.camera_view.value]))
+            self.camera_view.on_update(lambda _: self._on_camera_view())
             self.face_cut = gui.add_checkbox("Cut to iCub's face at the decision", True)
         with gui.add_folder("Recognizer", expand_by_default=False):
             self.threshold = gui.add_slider(
@@ -275,12 +280,12 @@ class ClientView:
         # async: viser awaits these on its loop, so start, updates and end stay in order
         handle = self.nodes.handle
         if event.phase == "start":
+            # the drag's plane is that of the camera when it began
             self._grab_offset = np.asarray(handle.position) - np.asarray(event.start_position)
+            self._grab_camera = np.asarray(self.client.camera.position).copy()
             return
         keep = float(handle.position[2]) if event.modifier == "shift" else None
-        target = drag_target(
-            self.client.camera.position, event.end_position, self._grab_offset, keep
-        )
+        target = drag_target(self._grab_camera, event.end_position, self._grab_offset, keep)
         if target is None or self._drag is None:
             return
         handle.position = target
@@ -293,12 +298,24 @@ class ClientView:
 
     def _on_back(self) -> None:
         self.nodes.handle.position = MARKER_START
-        if self._drag is not None:
-            self._drag.move(np.asarray(MARKER_START))
+        drag = self._drag
+        if drag is None:
+            return
+        # Unseen while it jumps back, so the jump is no reach (the recognizer never sees it).
+        drag.set_visible(False)
+        drag.move(np.asarray(MARKER_START))
+        if self.marker_visible.value:
+            timer = threading.Timer(0.5, lambda: drag.set_visible(self.marker_visible.value))
+            timer.daemon = True
+            timer.start()
 
     def _on_stop(self) -> None:
         self.session.stop_actor()
         self._message = "Stopped."
+
+    def _on_camera_view(self) -> None:
+        self._cut_back = None  # the player's choice wins over a cut's way back
+        self.apply_camera(PRESETS[str(self.camera_view.value)])
 
     def apply_camera(self, pose: CameraPose) -> None:
         """Move this client's camera to ``pose``."""
@@ -319,12 +336,12 @@ class ClientView:
         except (AssertionError, ValueError):  # the client has not reported its camera yet
             return PRESETS[str(self.camera_view.value)]
 
-    def _cut_to_face(self) -> None:
-        if not self.face_cut.value or self._cut_back is not None:
-            return
+    def _cut_to_face(self, robot_t: float) -> None:
+        if not self.face_cut.value or self._cut_back is not None or self._drag is not None:
+            return  # the camera never moves under the pointer of a player who drags
         back = self._current_camera()
         self.apply_camera(FACE)
-        self._cut_back = (time.monotonic() + FACE_CUT_S, back)
+        self._cut_back = (robot_t + FACE_CUT_S, back)
 
     def _facts(self) -> ViewFacts:
         return ViewFacts(self.session.id, self.session.actor.kind, self._blinks, self._message)
@@ -340,13 +357,17 @@ class ClientView:
             return
         for event in self._drain():
             self._on_event(event)
-        if self._cut_back is not None and time.monotonic() >= self._cut_back[0]:
+        if self._cut_pending:
+            self._cut_pending = False
+            self._cut_to_face(snap.t)
+        if self._cut_back is not None and snap.t >= self._cut_back[0]:
             back = self._cut_back[1]
             self._cut_back = None
             self.apply_camera(back)
         with self.client.atomic():
             self.nodes.update(snap)
-        self._set_html(self.status_html, "status", status_html(self._facts(), snap))
+        shown = dataclasses.replace(snap, blinking=self.nodes.blink_shown(snap))
+        self._set_html(self.status_html, "status", status_html(self._facts(), shown))
         self._set_html(self.signals_html, "signals", signals_html(snap.labels, snap))
         self._set_html(self.score_html, "score", score_html(snap))
         self._set_html(self.summary_html, "summary", summary_html(snap.last_cycle))
@@ -372,7 +393,7 @@ class ClientView:
             self._blinks += 1
         elif isinstance(event, DecisionMade):
             self._decision_shown_at = time.monotonic()
-            self._cut_to_face()
+            self._cut_pending = True
         elif isinstance(event, CycleEnded):
             self._message = cycle_message(event)
         elif isinstance(event, Error):

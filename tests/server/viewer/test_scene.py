@@ -129,3 +129,39 @@ def test_camera_presets_look_at_the_scene():
         assert np.linalg.norm(np.subtract(pose.position, pose.look_at)) > 0.2
     with pytest.raises(ValueError, match="fov_deg must be within"):
         CameraPose((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), fov_deg=1.0)
+
+
+def test_a_dragged_marker_follows_the_pointer_on_its_plane():
+    from server.viewer.camera import DRAG_BOUNDS, drag_target
+
+    camera = np.array([0.5, -1.0, 0.6])
+    offset = np.array([0.0, 0.01, -0.02])
+    pointer = np.array([0.3, -0.1, 0.1])
+    np.testing.assert_allclose(drag_target(camera, pointer, offset), pointer + offset)
+    # Shift: where the pointer's ray meets the horizontal plane of the grabbed point
+    flat = drag_target(camera, pointer, offset, keep_height=0.05)
+    assert flat is not None and flat[2] == 0.05
+    grabbed = flat - offset
+    ray = pointer - camera
+    np.testing.assert_allclose(np.cross(grabbed - camera, ray), 0.0, atol=1e-12)
+    assert drag_target(camera, camera + np.array([1.0, 0.0, 0.0]), offset, keep_height=0.0) is None
+    assert drag_target(camera, camera + np.array([0.0, 0.0, 1.0]), offset, keep_height=0.0) is None
+    far = drag_target(camera, np.array([9.0, -9.0, 9.0]), offset)
+    assert far is not None
+    expected = [hi if v > 0 else lo for v, (lo, hi) in zip(far, DRAG_BOUNDS, strict=True)]
+    np.testing.assert_array_equal(far, expected)
+
+
+def test_the_blink_is_held_in_the_heads_frame():
+    from server.viewer.nodes import compose_pose, quat_multiply, relative_pose
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        q1, q2 = (q / np.linalg.norm(q) for q in rng.normal(size=(2, 4)))
+        parent, child = (rng.normal(size=3), q1), (rng.normal(size=3), q2)
+        rel = relative_pose(parent, child)
+        back = compose_pose(parent, rel)
+        np.testing.assert_allclose(back[0], child[0], atol=1e-12)
+        np.testing.assert_allclose(back[1], child[1], atol=1e-12)
+    identity = np.array([1.0, 0.0, 0.0, 0.0])
+    np.testing.assert_allclose(quat_multiply(identity, q1), q1)

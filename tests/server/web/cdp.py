@@ -106,11 +106,18 @@ class Browser:
             mobile=False,
         )
 
-    def mouse(self, kind: str, x: float, y: float, buttons: int = 1, **extra: Any) -> None:
+    def send(self, method: str, **params: Any) -> None:
+        """Send a DevTools command without waiting for its result (:meth:`call` skips
+        the reply when it comes)."""
+        self.ws.send(json.dumps({"id": next(self._ids), "method": method, "params": params}))
+
+    def mouse(
+        self, kind: str, x: float, y: float, buttons: int = 1, wait: bool = True, **extra: Any
+    ) -> None:
         """One ``Input.dispatchMouseEvent`` (``mousePressed``, ``mouseMoved``,
-        ``mouseReleased``) at viewport pixel (x, y) with the left button."""
-        self.call(
-            "Input.dispatchMouseEvent",
+        ``mouseReleased``) at viewport pixel (x, y) with the left button; ``wait=False``
+        sends it at once, as a real pointer does, without waiting for the page."""
+        params = dict(
             type=kind,
             x=x,
             y=y,
@@ -119,6 +126,10 @@ class Browser:
             clickCount=1 if kind != "mouseMoved" else 0,
             **extra,
         )
+        if wait:
+            self.call("Input.dispatchMouseEvent", **params)
+        else:
+            self.send("Input.dispatchMouseEvent", **params)
 
     def goto(self, url: str) -> None:
         """Navigate (does not wait for the page to settle: viser pages never go idle)."""
