@@ -78,6 +78,9 @@ class Settings:
     client_uploads_per_s: float = 4.0
     """Uploads one client (address) may start per second; one sooner waits for its turn
     (up to 2 s; beyond, a 429 after 1 s)."""
+    uploads_per_s: float = 8.0
+    """Uploads all clients together may start per second, paced as one client's are: many
+    clients (addresses) uploading at once cannot stall the event loop either."""
     cors_origins: tuple[str, ...] = ()
     """Origins allowed to call the API from other pages (none: CORS off)."""
     max_pending_events: int = 256
@@ -125,8 +128,9 @@ class Settings:
             raise ValueError(f"recognize_workers must be >= 0, got {self.recognize_workers}")
         if not self.recognize_timeout_s > 0:
             raise ValueError(f"recognize_timeout_s must be > 0, got {self.recognize_timeout_s}")
-        if not self.client_uploads_per_s > 0:
-            raise ValueError(f"client_uploads_per_s must be > 0, got {self.client_uploads_per_s}")
+        for name in ("client_uploads_per_s", "uploads_per_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("header_timeout_s", "body_timeout_s", "keep_alive_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")

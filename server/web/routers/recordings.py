@@ -90,25 +90,36 @@ MAX_TURN_WAIT_S = 2.0
 TARPIT_S = 1.0
 
 
+#: The key of the turn all clients share.
+_EVERYONE = "\0everyone"
+
+
 async def _wait_for_turn(state: AppState, client: str) -> None:
-    """Pace the uploads of one client: they start at least ``1 / client_uploads_per_s``
-    apart; one that comes sooner waits for its turn (reading none of its body) if that is
-    within ``MAX_TURN_WAIT_S``, and otherwise gets a 429 after ``TARPIT_S``."""
+    """Pace the uploads: one client's start at least ``1 / client_uploads_per_s`` apart and
+    everyone's at least ``1 / uploads_per_s`` apart; one that comes sooner waits for its
+    turn (reading none of its body) if that is within ``MAX_TURN_WAIT_S``, and otherwise
+    gets a 429 after ``TARPIT_S``."""
+    settings = state.settings
+    await _take_turn(state, client, settings.client_uploads_per_s, "this client")
+    await _take_turn(state, _EVERYONE, settings.uploads_per_s, "all clients together")
+
+
+async def _take_turn(state: AppState, key: str, rate: float, who: str) -> None:
+    """Wait for ``key``'s next turn at ``rate`` turns a second (see :func:`_wait_for_turn`)."""
     now = time.monotonic()
     turns = state.upload_turns
     if len(turns) > 1000:  # forget the clients whose turn has passed
-        for key in [k for k, t in turns.items() if t < now]:
-            del turns[key]
-    turn = max(now, turns.get(client, now))
+        for k in [k for k, t in turns.items() if t < now]:
+            del turns[k]
+    turn = max(now, turns.get(key, now))
     if turn - now > MAX_TURN_WAIT_S:
         await asyncio.sleep(TARPIT_S)
-        rate = state.settings.client_uploads_per_s
         raise HTTPException(
             429,
-            f"too many uploads from this client: at most {rate:g} a second; try again shortly",
+            f"too many uploads from {who}: at most {rate:g} a second; try again shortly",
             headers={"Retry-After": str(math.ceil(turn - now)), **_CLOSE},
         )
-    turns[client] = turn + 1.0 / state.settings.client_uploads_per_s
+    turns[key] = turn + 1.0 / rate
     if turn > now:
         await asyncio.sleep(turn - now)
 

@@ -588,3 +588,43 @@ def test_one_upload_at_a_time_per_client_and_a_few_in_all(model_set, tmp_path):
         r = httpx.post(live.url + "api/recordings?name=R_LO_b", content=body, headers=headers)
         assert r.status_code == 201, r.text
     assert sorted(p.name for p in (tmp_path / "up").iterdir()) == ["R_LO_a.csv", "R_LO_b.csv"]
+
+
+def test_uploads_from_many_clients_are_paced_together(monkeypatch):
+    """Every client's uploads share one turn of ``uploads_per_s``: five addresses, each
+    under its own rate, still start 1/2 s apart, and a sixth beyond 2 s gets a 429."""
+    import asyncio
+
+    from fastapi import HTTPException
+
+    from server.settings import Settings
+    from server.web.routers import recordings
+
+    state = SimpleNamespace(
+        upload_turns={}, settings=Settings(client_uploads_per_s=1000.0, uploads_per_s=2.0)
+    )
+    slept: list[float] = []
+
+    async def sleep(seconds: float) -> None:
+        slept.append(seconds)
+
+    monkeypatch.setattr(recordings.asyncio, "sleep", sleep)
+    monkeypatch.setattr(recordings.time, "monotonic", lambda: 100.0)
+
+    async def five_then_one() -> None:
+        for i in range(5):
+            await recordings._wait_for_turn(state, f"10.0.0.{i}")
+        await recordings._wait_for_turn(state, "10.0.0.9")
+
+    with pytest.raises(HTTPException) as refused:
+        asyncio.run(five_then_one())
+    assert slept == [0.5, 1.0, 1.5, 2.0, recordings.TARPIT_S]
+    assert refused.value.status_code == 429
+    assert "all clients together: at most 2 a second" in refused.value.detail
+
+
+def test_settings_refuse_a_global_upload_rate_that_is_not_positive():
+    from server.settings import Settings
+
+    with pytest.raises(ValueError, match="uploads_per_s must be > 0, got 0"):
+        Settings(uploads_per_s=0)
