@@ -29,12 +29,14 @@ import argparse
 import asyncio
 import gc
 import json
+import logging
 import os
 import re
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -399,6 +401,24 @@ def stop_server(server: subprocess.Popen[bytes]) -> None:
     except subprocess.TimeoutExpired:
         server.kill()
         server.wait(10)
+
+
+def measure_on_a_server(
+    args: argparse.Namespace, measure: Callable[[str, int, argparse.Namespace], dict[str, Any]]
+) -> dict[str, Any]:
+    """Train ``args.models`` from ``args.dataset`` if it is missing, start ``clp serve`` on
+    it, and return ``measure(url, server pid, args)``; the server is stopped either way."""
+    logging.getLogger("httpx").setLevel(logging.WARNING)
+    from clp.model_io import model_set_exists
+    from server.cli.commands.core import train_with_progress
+
+    if not model_set_exists(args.models):
+        train_with_progress(args.dataset, args.models)
+    server, url = start_server(args.models, args.dataset)
+    try:
+        return measure(url, server.pid, args)
+    finally:
+        stop_server(server)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import socket
 import threading
 import time
@@ -28,7 +27,7 @@ from typing import Any
 import httpx
 
 from server.cli.bench import add_data_arguments
-from server.cli.bench.server import start_server, stop_server
+from server.cli.bench.server import measure_on_a_server
 from server.cli.bench.uploads import rss_mb
 
 
@@ -126,17 +125,7 @@ def stalled(url: str, pid: int, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.getLogger("httpx").setLevel(logging.WARNING)
-    from clp.model_io import model_set_exists
-    from server.cli.commands.core import train_with_progress
-
-    if not model_set_exists(args.models):
-        train_with_progress(args.dataset, args.models)
-    server, url = start_server(args.models, args.dataset)
-    try:
-        out = stalled(url, server.pid, args)
-    finally:
-        stop_server(server)
+    out = measure_on_a_server(args, stalled)
     if args.json:
         print(json.dumps(out))
         return 0

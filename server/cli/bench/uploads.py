@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import multiprocessing
 import threading
 import time
@@ -30,7 +29,7 @@ import httpx
 import numpy as np
 
 from server.cli.bench import add_data_arguments
-from server.cli.bench.server import proc_stat, start_server, stop_server
+from server.cli.bench.server import measure_on_a_server, proc_stat
 from server.cli.bench.soak import _status_kb
 
 
@@ -147,17 +146,7 @@ def uploads(url: str, pid: int, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.getLogger("httpx").setLevel(logging.WARNING)
-    from clp.model_io import model_set_exists
-    from server.cli.commands.core import train_with_progress
-
-    if not model_set_exists(args.models):
-        train_with_progress(args.dataset, args.models)
-    server, url = start_server(args.models, args.dataset)
-    try:
-        out = uploads(url, server.pid, args)
-    finally:
-        stop_server(server)
+    out = measure_on_a_server(args, uploads)
     if args.json:
         print(json.dumps(out))
         return 0
