@@ -144,6 +144,11 @@ class Recording:
         object.__setattr__(self, "wrist", wrist)
         object.__setattr__(self, "objects", MappingProxyType(objects))
 
+    def __reduce__(self) -> tuple[type[Recording], tuple[object, ...]]:
+        # Picklable (to hand to another process) although ``objects`` is read-only.
+        fields = (self.t, self.wrist, dict(self.objects), self.action, self.object, self.name)
+        return (type(self), fields)
+
     def __repr__(self) -> str:
         return (
             f"Recording(name={self.name!r}, action={self.action!r}, object={self.object!r}, "
