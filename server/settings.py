@@ -52,6 +52,11 @@ class Settings:
     """A session without any activity for this long is closed."""
     tick_hz: float = 100.0
     """Rate of the game loop (the paper's 10-ms period, §VII)."""
+    game_processes: bool = True
+    """Run every game in a process of its own (``server.game.process``); off, in a
+    thread of the server process (``clp bench server --single-process`` compares)."""
+    game_stuck_s: float = 2.0
+    """A game process that sends nothing for this long is killed and replaced."""
     scene: bool = True
     """Start the viser 3-D scene (off in REST-only tests)."""
     viser_host: str = "127.0.0.1"
@@ -120,6 +125,8 @@ class Settings:
             raise ValueError(f"max_sessions must be >= 1, got {self.max_sessions}")
         if not self.idle_timeout_s > 0:
             raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s}")
+        if not self.game_stuck_s > 0:
+            raise ValueError(f"game_stuck_s must be > 0, got {self.game_stuck_s}")
         if not self.tick_hz > 0:
             raise ValueError(f"tick_hz must be > 0, got {self.tick_hz}")
         if not 0 < self.scene_hz <= self.tick_hz:

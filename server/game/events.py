@@ -167,6 +167,18 @@ class Error(GameEventBase):
     message: str
 
 
+class Restarted(GameEventBase):
+    """The game's process stopped and a fresh game took its place (same session id).
+
+    The round in progress and the score are lost; an :class:`Error` before it
+    says what happened.
+    """
+
+    type: Literal["restarted"] = "restarted"
+    reason: str
+    """How the old process ended, e.g. ``it was killed by signal 9 (SIGKILL)``."""
+
+
 class Closed(GameEventBase):
     """The session is closed; the last event."""
 
@@ -186,6 +198,7 @@ GameEvent = Annotated[
     | ActorStarted
     | Ready
     | Error
+    | Restarted
     | Closed,
     Field(discriminator="type"),
 ]

@@ -22,8 +22,8 @@ robot's tick) resets that session's robot (``server.game.game``); the session lo
 it, counts it and tells its subscribers. More than ``MAX_SIM_RESETS`` resets
 within ``SIM_RESET_WINDOW_S`` stop the session with that reason.
 
-The :class:`SessionManager` bounds the number of sessions and closes those
-idle for longer than ``settings.idle_timeout_s``.
+The :class:`~server.game.manager.SessionManager` bounds the number of
+sessions and closes those idle for longer than ``settings.idle_timeout_s``.
 """
 
 from __future__ import annotations
@@ -33,13 +33,13 @@ import itertools
 import logging
 import math
 import queue
-import secrets
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
@@ -92,6 +92,49 @@ release_memory = _malloc_trim()
 def log_tag(session_id: str) -> str:
     """How logs name a session: a prefix of its id (the whole id is the key to it)."""
     return session_id[:6] + "…"
+
+
+class DragControl(Protocol):
+    """A dragged marker as a viewer moves it."""
+
+    def move(self, position: Array) -> None: ...
+    def set_visible(self, visible: bool) -> None: ...
+    @property
+    def position(self) -> Array: ...
+
+
+class GameSession(Protocol):
+    """What the web app and the viewer use of a session: a :class:`Session` (its game
+    in a thread of this process) or a :class:`~server.game.process.ProcessSession`
+    (its game in a process of its own)."""
+
+    id: str
+    kind: str
+    created: float
+    closed_reason: str | None
+
+    @property
+    def closed(self) -> bool: ...
+    @property
+    def alive(self) -> bool: ...
+    @property
+    def idle_s(self) -> float: ...
+    @property
+    def table(self) -> TableInfo: ...
+    @property
+    def actor_kind(self) -> str: ...
+    def touch(self) -> None: ...
+    def start(self) -> None: ...
+    def stop(self, reason: str, timeout: float = 5.0) -> None: ...
+    def subscribe(self, subscriber: Subscriber) -> Callable[[], None]: ...
+    def snapshot(self) -> GameSnapshot | None: ...
+    def play(self, recording: Recording, condition: Condition = ...) -> None: ...
+    def drag(self, position: Array) -> DragControl: ...
+    def stop_actor(self) -> None: ...
+    def set_threshold(self, threshold: float) -> None: ...
+    def reset_score(self) -> None: ...
+    def put_nowait(self, item: SessionInput) -> bool: ...
+    def info(self) -> dict[str, Any]: ...
 
 
 class SessionsFull(RuntimeError):
@@ -169,6 +212,25 @@ class RobotFactory:
         with self._lock:
             model = scene_model(layout)
         return Robot(models=self.model_set, layout=layout, model=model)
+
+
+@dataclass(frozen=True)
+class TableInfo:
+    """What a viewer draws of a game's table (fixed while the game lasts)."""
+
+    labels: tuple[str, ...]
+    """Hypothesis labels, e.g. ``("L(LO)", "L(RO)", ...)``."""
+    objects: Mapping[str, Array]
+    """Object name → scene position, shape (3,)."""
+    goals: Array
+    """Goal of every hypothesis, shape (n_hypotheses, 3)."""
+    layout: SceneLayout
+    """The robot's table."""
+
+    @property
+    def model(self) -> mujoco.MjModel:
+        """The compiled MuJoCo scene (the robot's geometry; cached per layout)."""
+        return scene_model(self.layout)
 
 
 class Session:
@@ -297,6 +359,21 @@ class Session:
     def snapshot(self) -> GameSnapshot | None:
         """The latest state for a viewer (refreshed at ``settings.scene_hz``)."""
         return self._snapshot
+
+    @property
+    def table(self) -> TableInfo:
+        """The game's hypotheses, objects, goals and scene."""
+        g = self.game
+        return TableInfo(g.labels, dict(g.objects), g.goals.copy(), g.robot.layout)
+
+    @property
+    def actor_kind(self) -> str:
+        """``idle``, ``replay`` or ``drag``."""
+        return self.actor.kind
+
+    def queued_inputs(self) -> int:
+        """Streamed messages received and not yet handled."""
+        return self._input.qsize()
 
     # ---- actors (viewer sessions) ------------------------------------------------
 
@@ -575,140 +652,3 @@ class Session:
             "last_decision": last_decision,
             "last_cycle": None if last is None else last.to_dict(),
         }
-
-
-class SessionManager:
-    """Creates, finds and closes sessions; at most ``settings.max_sessions`` at once."""
-
-    def __init__(
-        self,
-        settings: Settings,
-        model_set: ModelSet,
-        robot_factory: RobotFactory | None = None,
-    ) -> None:
-        self.settings = settings
-        self.model_set = model_set
-        self.default_objects = {k: np.asarray(v, float) for k, v in settings.objects.items()}
-        self.robots = robot_factory or RobotFactory(model_set, self.default_objects)
-        self._sessions: dict[str, Session] = {}
-        self._lock = threading.Lock()
-        self._on_close: list[Callable[[Session], None]] = []
-        self._stop = threading.Event()
-        self._reaper: threading.Thread | None = None
-
-    def on_close(self, hook: Callable[[Session], None]) -> None:
-        """Call ``hook(session)`` after any session is closed."""
-        self._on_close.append(hook)
-
-    def create(
-        self,
-        kind: str,
-        objects: Mapping[str, Array] | None = None,
-        threshold: float | None = None,
-        events_every: int = 1,
-    ) -> Session:
-        """Open a session and start its loop.
-
-        Raises:
-            SessionsFull: ``max_sessions`` are open.
-        """
-        objs = self.default_objects if objects is None else objects
-        objs = {k: np.asarray(v, dtype=float) for k, v in objs.items()}
-        with self._lock:
-            if len(self._sessions) >= self.settings.max_sessions:
-                raise SessionsFull(
-                    f"the server is full: {len(self._sessions)} of "
-                    f"{self.settings.max_sessions} games are in progress; try again later"
-                )
-            # 128 random bits: the id is the only key to a session (never listed).
-            session_id = secrets.token_urlsafe(16)
-            # Reserve the slot before the (slower) robot construction.
-            self._sessions[session_id] = None  # type: ignore[assignment]
-        try:
-            robot = self.robots.make(objs)
-            game = Game(
-                self.model_set,
-                objs,
-                robot,
-                threshold=self.settings.threshold if threshold is None else threshold,
-            )
-            session = Session(session_id, kind, game, self.settings, events_every)
-            session.start()
-        except BaseException:
-            with self._lock:
-                self._sessions.pop(session_id, None)
-            raise
-        with self._lock:
-            self._sessions[session_id] = session
-        logger.info("session %s (%s) opened; %d open", log_tag(session_id), kind, len(self))
-        return session
-
-    def get(self, session_id: str) -> Session:
-        """The open session ``session_id``; KeyError if there is none."""
-        with self._lock:
-            session = self._sessions.get(session_id)
-        if session is None:
-            raise KeyError(session_id)
-        return session
-
-    def sessions(self) -> list[Session]:
-        """Open sessions, oldest first."""
-        with self._lock:
-            sessions = [s for s in self._sessions.values() if s is not None]
-        return sorted(sessions, key=lambda s: s.created)
-
-    def __len__(self) -> int:
-        with self._lock:
-            return len(self._sessions)
-
-    def close(self, session_id: str, reason: str = "closed") -> bool:
-        """Stop and forget a session; False if it was not open."""
-        with self._lock:
-            session = self._sessions.get(session_id)
-            if session is None:
-                return False
-            del self._sessions[session_id]
-        session.stop(reason)
-        release_memory()
-        logger.info("session %s closed (%s); %d open", log_tag(session_id), reason, len(self))
-        for hook in self._on_close:
-            try:
-                hook(session)
-            except Exception:
-                logger.exception("on_close hook failed for session %s", log_tag(session_id))
-        return True
-
-    def reap(self) -> list[str]:
-        """Close sessions idle for too long or whose loop died; returns their ids."""
-        closed = []
-        for session in self.sessions():
-            if session.idle_s > self.settings.idle_timeout_s:
-                reason = f"idle for more than {self.settings.idle_timeout_s:g} s"
-            elif not session.alive:
-                reason = session.closed_reason or "loop stopped"
-            else:
-                continue
-            if self.close(session.id, reason):
-                closed.append(session.id)
-        return closed
-
-    def start_reaper(self, interval_s: float = 1.0) -> None:
-        """Run :meth:`reap` every ``interval_s`` in a background thread."""
-
-        def run() -> None:
-            while not self._stop.wait(interval_s):
-                try:
-                    self.reap()
-                except Exception:
-                    logger.exception("reaping sessions failed")
-
-        self._reaper = threading.Thread(target=run, name="session-reaper", daemon=True)
-        self._reaper.start()
-
-    def close_all(self, reason: str = "server shutting down") -> None:
-        """Stop the reaper and every session."""
-        self._stop.set()
-        for session in self.sessions():
-            self.close(session.id, reason)
-        if self._reaper is not None:
-            self._reaper.join(2.0)

@@ -24,7 +24,8 @@ import numpy as np
 import viser
 
 from server.game.catalogue import Catalogue
-from server.game.sessions import Session, SessionManager, SessionsFull, log_tag
+from server.game.manager import SessionManager
+from server.game.sessions import GameSession, SessionsFull, log_tag
 from server.settings import Settings
 from server.viewer.camera import OVERVIEW
 from server.viewer.view import ClientView
@@ -135,7 +136,7 @@ class SceneServer:
             view.close("disconnected", notify=False)
             self.sessions.close(view.session.id, "viewer disconnected")
 
-    def _session_closed(self, session: Session) -> None:
+    def _session_closed(self, session: GameSession) -> None:
         with self._lock:
             views = [v for v in self._views.values() if v.session is session]
         for view in views:

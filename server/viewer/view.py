@@ -21,11 +21,10 @@ import viser
 
 from clp.evaluation import Condition
 from clp.recordings import Recording
-from server.game.actors import DragActor
 from server.game.catalogue import UPLOADS, Catalogue
-from server.game.events import Blink, CycleEnded, DecisionMade, Error, GameEvent
+from server.game.events import Blink, CycleEnded, DecisionMade, Error, GameEvent, Restarted
 from server.game.game import GameSnapshot
-from server.game.sessions import Session
+from server.game.sessions import DragControl, GameSession
 from server.game.uploads import UPLOAD_SPLIT, UploadStore
 from server.settings import Settings
 from server.viewer.camera import (
@@ -65,7 +64,7 @@ class ClientView:
     def __init__(
         self,
         client: viser.ClientHandle,
-        session: Session,
+        session: GameSession,
         catalogue: Catalogue,
         settings: Settings,
     ) -> None:
@@ -74,7 +73,7 @@ class ClientView:
         self.catalogue = catalogue
         self.settings = settings
         self._events: deque[GameEvent] = deque(maxlen=1000)
-        self._drag: DragActor | None = None
+        self._drag: DragControl | None = None
         self._blinks = 0
         self._last_html: dict[str, str] = {}
         self._decision_shown_at: float | None = None
@@ -86,9 +85,9 @@ class ClientView:
         self._closed = False
         self._plot_key: tuple[Any, ...] = ()
         self._plot_at = 0.0
-        game = session.game
-        self.labels = game.labels
-        self.nodes = SceneNodes(client, game.robot.model, game.labels, game.objects, game.goals)
+        table = session.table
+        self.labels = table.labels
+        self.nodes = SceneNodes(client, table.model, table.labels, dict(table.objects), table.goals)
         self.apply_camera(OVERVIEW)
         self._grab_offset = np.zeros(3)
         self._grab_camera = np.array(OVERVIEW.position)
@@ -101,7 +100,7 @@ class ClientView:
 
     def _build_gui(self) -> None:
         gui = self.client.gui
-        game = self.session.game
+        game = self.session.table
         gui.add_markdown(
             "**Closed Loop Primitives — the iCub game.** Reach one of the two objects "
             "from its left, right, top or bottom; iCub blinks when it has recognized "
@@ -172,7 +171,7 @@ class ClientView:
             self.face_cut = gui.add_checkbox("Cut to iCub's face at the decision", True)
         with gui.add_folder("Recognizer", expand_by_default=False):
             self.threshold = gui.add_slider(
-                "Υ (threshold)", min=1.5, max=10.0, step=0.5, initial_value=game.threshold
+                "Υ (threshold)", min=1.5, max=10.0, step=0.5, initial_value=self.settings.threshold
             )
             self.threshold.on_update(lambda _: self.session.set_threshold(self.threshold.value))
             reset = gui.add_button("Reset the score")
@@ -344,7 +343,7 @@ class ClientView:
         self._cut_back = (robot_t + FACE_CUT_S, back)
 
     def _facts(self) -> ViewFacts:
-        return ViewFacts(self.session.id, self.session.actor.kind, self._blinks, self._message)
+        return ViewFacts(self.session.id, self.session.actor_kind, self._blinks, self._message)
 
     # ---- rendering (the pusher thread) -------------------------------------------
 
@@ -398,6 +397,10 @@ class ClientView:
             self._message = cycle_message(event)
         elif isinstance(event, Error):
             self._message = f"Error: {event.message}"
+        elif isinstance(event, Restarted):  # a fresh game: nobody plays in it yet
+            self._drag = None
+            self._blinks = 0
+            self.nodes.handle.position = MARKER_START
 
     def _set_html(self, handle: Any, key: str, content: str) -> None:
         if self._last_html.get(key) != content:

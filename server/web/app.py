@@ -28,7 +28,7 @@ from starlette.types import ASGIApp
 
 from clp.learning import ModelSet
 from server.game.catalogue import Catalogue
-from server.game.sessions import SessionManager
+from server.game.manager import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
 from server.web import log_redaction, openapi
@@ -133,6 +133,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             scene = SceneServer(settings, manager, catalogue)
             scene.start()
             state.scene = scene
+            manager.start()  # browsers will play: warm the game processes' zygote now
         if settings.recognize_workers > 0:
             state.workers = await RecognitionWorkers.start(
                 ms, settings.recognize_workers, state.limits, settings.recognize_timeout_s

@@ -368,6 +368,15 @@ class ReplayRequest(BaseModel):
     occluded_fraction: Number = Field(0.0, ge=0, lt=1, description="Hidden fraction (§V).")
 
 
+class ProcessOut(BaseModel):
+    """The process a game runs in (absent when games are threads of the server)."""
+
+    pid: int | None = Field(description="The game process's id.")
+    restarts: int = Field(
+        description="Times the game's process stopped and was replaced by a fresh game."
+    )
+
+
 class SessionOut(BaseModel):
     """A game session."""
 
@@ -389,6 +398,9 @@ class SessionOut(BaseModel):
     loop: dict[str, float] = Field(description="Loop timing: late fraction, tick percentiles.")
     last_decision: DecisionOut | None
     last_cycle: dict[str, Any] | None = Field(description="How the last reach went.")
+    process: ProcessOut | None = Field(
+        None, description="The game's own process (None: a thread of the server's)."
+    )
 
 
 class SessionList(BaseModel):

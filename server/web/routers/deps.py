@@ -11,7 +11,7 @@ from fastapi.exceptions import RequestValidationError
 
 from clp.learning import ModelSet
 from server.game.catalogue import Catalogue
-from server.game.sessions import SessionManager
+from server.game.manager import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
 from server.web.schemas import Limits

@@ -41,7 +41,7 @@ from clp.evaluation import Condition
 from clp.recognition import hypothesis_labels
 from server.game.events import Closed, Error, GameEvent, GameState
 from server.game.messages import End, Sample, SessionInput, Start, Threshold
-from server.game.sessions import Session, SessionsFull, log_tag
+from server.game.sessions import GameSession, SessionClosed, SessionsFull, log_tag
 from server.web.routers.deps import AppState, State, get_ws_state, invalid
 from server.web.schemas import (
     MAX_COORDINATE,
@@ -58,13 +58,23 @@ logger = logging.getLogger(__name__)
 router = APIRouter(prefix="/api", tags=["sessions"])
 
 
-def _session(state: AppState, session_id: str) -> Session:
+def _session(state: AppState, session_id: str) -> GameSession:
     try:
         session = state.sessions.get(session_id)
     except KeyError:
         raise HTTPException(404, f"no session {session_id!r}") from None
     session.touch()
     return session
+
+
+def _info(session: GameSession) -> SessionOut:
+    """The session's summary; 404 once it is closed, 503 if its game does not answer."""
+    try:
+        return SessionOut.model_validate(session.info())
+    except SessionClosed as exc:
+        raise HTTPException(404, str(exc)) from None
+    except TimeoutError as exc:
+        raise HTTPException(503, str(exc)) from None
 
 
 @router.post(
@@ -96,7 +106,7 @@ def create_session(state: State, body: SessionCreate | None = None) -> SessionOu
     except SessionsFull as exc:
         # 429, not 503: the server is well, this client must wait for a free slot.
         raise HTTPException(429, str(exc), headers={"Retry-After": "10"}) from None
-    return SessionOut.model_validate(session.info())
+    return _info(session)
 
 
 @router.get(
@@ -124,7 +134,7 @@ def list_sessions(state: State) -> SessionList:
 )
 def get_session(session_id: str, state: State) -> SessionOut:
     """Phase, score, loop statistics and the last decision of a session."""
-    return SessionOut.model_validate(_session(state, session_id).info())
+    return _info(_session(state, session_id))
 
 
 @router.delete(
@@ -158,7 +168,7 @@ def replay(session_id: str, body: ReplayRequest, state: State) -> SessionOut:
         raise HTTPException(404, str(exc)) from None
     fraction = body.occluded_fraction if body.occlusion != "none" else 0.0
     session.play(recording, Condition(body.occlusion, fraction, body.speed))
-    return SessionOut.model_validate(session.info())
+    return _info(session)
 
 
 def _finite(value: Any) -> bool:
@@ -356,7 +366,9 @@ class Outbox:
         return None if self.overflowed else self._events.popleft()
 
 
-async def _drive(websocket: WebSocket, state: AppState, session_id: str, session: Session) -> None:
+async def _drive(
+    websocket: WebSocket, state: AppState, session_id: str, session: GameSession
+) -> None:
     """Relay one connection's messages to its session and the session's events back."""
     await websocket.accept()
     loop = asyncio.get_running_loop()

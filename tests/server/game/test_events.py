@@ -41,6 +41,7 @@ ONE_OF_EACH: list[GameEventBase] = [
     events.ActorStarted(actor="drag", name="drag"),
     events.Ready(robot_t=4.0),
     events.Error(message="unknown message type 'warp'"),
+    events.Restarted(reason="it was killed by signal 9 (SIGKILL)"),
     events.Closed(reason="client disconnected"),
 ]
 

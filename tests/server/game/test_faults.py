@@ -23,6 +23,16 @@ def _mujoco_log_in_tmp(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
 
 
+@pytest.fixture
+def client(make_client):
+    """Games as threads of this process: the faults are injected into their game objects.
+
+    The same :class:`Session` code runs inside every game process; what a dying game
+    process means is tested in ``test_process.py``.
+    """
+    return make_client(game_processes=False)
+
+
 def _wait_for(condition: Callable[[], object], what: str, timeout: float = 20.0) -> None:
     deadline = time.monotonic() + timeout
     while not condition():

@@ -204,7 +204,8 @@ def test_replay_in_a_clocked_session(client, recognized_right):
     assert r.status_code == 422
 
 
-def test_late_ticks_are_counted(client):
+def test_late_ticks_are_counted(make_client):
+    client = make_client(game_processes=False)  # a slow tick injected into the game object
     manager = client.app.state.clp.sessions
     session = manager.create("viewer")
     slow = {"n": 3}
@@ -226,7 +227,7 @@ def test_late_ticks_are_counted(client):
 
 
 def test_manager_capacity_and_close_all(model_set):
-    from server.game.sessions import SessionManager
+    from server.game.manager import SessionManager
     from server.settings import Settings
 
     manager = SessionManager(Settings(scene=False, max_sessions=2), model_set)
@@ -240,7 +241,8 @@ def test_manager_capacity_and_close_all(model_set):
     assert not a.alive and not b.alive
 
 
-def test_a_dragged_marker_is_sampled_by_the_clocked_loop(client, model_set):
+def test_a_dragged_marker_is_sampled_by_the_clocked_loop(make_client, model_set):
+    client = make_client(game_processes=False)  # reads the game object
     manager = client.app.state.clp.sessions
     session = manager.create("viewer", threshold=1e300)  # never decides: the stop ends the cycle
     objects = session.game.objects

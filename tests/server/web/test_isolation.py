@@ -25,7 +25,7 @@ from server.settings import REPO, Settings
 
 
 def test_session_ids_are_unguessable_and_never_listed(client, caplog):
-    caplog.set_level(logging.INFO, logger="server.game.sessions")
+    caplog.set_level(logging.INFO, logger="server.game.manager")
     ids = [client.post("/api/sessions", json={}).json()["id"] for _ in range(3)]
     assert len(set(ids)) == 3
     for sid in ids:
