@@ -104,6 +104,9 @@ class Settings:
     """Connections and WebSockets served at once; beyond, uvicorn answers 503."""
     recognize_workers: int = 2
     """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
+    recognize_nice: int = 10
+    """How much lower the recognition workers' CPU priority is (``nice``): on busy CPUs
+    the games' 100-Hz loops come first (0: the same priority)."""
     recognize_timeout_s: float = 60.0
     """A recognition taking longer gets a 504, and its worker process is replaced."""
 
@@ -131,6 +134,8 @@ class Settings:
             raise ValueError(f"tick_hz must be > 0, got {self.tick_hz}")
         if not 0 < self.scene_hz <= self.tick_hz:
             raise ValueError(f"scene_hz must be in (0, tick_hz], got {self.scene_hz}")
+        if not 0 <= self.recognize_nice <= 19:
+            raise ValueError(f"recognize_nice must be in [0, 19], got {self.recognize_nice}")
         if self.recognize_workers < 0:
             raise ValueError(f"recognize_workers must be >= 0, got {self.recognize_workers}")
         if not self.recognize_timeout_s > 0:

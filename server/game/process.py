@@ -172,7 +172,7 @@ class _Relay:
                 elif kind == "reset_score":
                     session.reset_score()
                 elif kind == "info":
-                    self.send(("reply", message[1], session.info()))
+                    self.send(("reply", message[1], session.info(message[2])))
                 elif kind == "stop":
                     session.stop(message[1])
                     return
@@ -772,12 +772,12 @@ class ProcessSession:
         self.send(("input", [item]))
         return True
 
-    def info(self, timeout: float = 5.0) -> dict[str, Any]:
+    def info(self, loop_since: int | None = None, timeout: float = 5.0) -> dict[str, Any]:
         """JSON-ready summary from the game process (``GET /api/sessions/{id}``)."""
         request = next(self._requests)
         waiter: tuple[threading.Event, list[Any]] = (threading.Event(), [])
         self._replies[request] = waiter
-        self.send(("info", request))
+        self.send(("info", request, loop_since))
         if not waiter[0].wait(timeout) or not waiter[1]:
             self._replies.pop(request, None)
             if self.closed:

@@ -134,7 +134,7 @@ class GameSession(Protocol):
     def set_threshold(self, threshold: float) -> None: ...
     def reset_score(self) -> None: ...
     def put_nowait(self, item: SessionInput) -> bool: ...
-    def info(self) -> dict[str, Any]: ...
+    def info(self, loop_since: int | None = None) -> dict[str, Any]: ...
 
 
 class SessionsFull(RuntimeError):
@@ -160,9 +160,14 @@ class LoopStats:
     durations: list[float] = field(default_factory=list)
     """Recent tick durations (s), for percentiles (bounded)."""
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        d = np.asarray(self.durations) if self.durations else np.zeros(1)
+    def to_dict(self, since: int | None = None) -> dict[str, Any]:
+        """JSON-ready; the tick-time percentiles and maximum over the ticks after tick
+        ``since`` only (of those kept), or over all kept ticks."""
+        kept = self.durations
+        if since is not None:
+            kept = kept[len(kept) - min(len(kept), max(self.ticks - since, 0)) :]
+        d = np.asarray(kept) if kept else np.zeros(1)
+        longest = self.max_tick_s if since is None else float(d.max())
         return {
             "ticks": self.ticks,
             "late_ticks": self.late_ticks,
@@ -170,7 +175,7 @@ class LoopStats:
             "late_fraction": self.late_ticks / max(self.ticks + self.skipped_ticks, 1),
             "tick_ms_p50": float(np.percentile(d, 50) * 1e3),
             "tick_ms_p99": float(np.percentile(d, 99) * 1e3),
-            "tick_ms_max": self.max_tick_s * 1e3,
+            "tick_ms_max": longest * 1e3,
         }
 
 
@@ -615,8 +620,9 @@ class Session:
                     time.sleep(wait)
             self._emit(self._step())
 
-    def info(self) -> dict[str, Any]:
-        """JSON-ready summary (``GET /api/sessions/{id}``)."""
+    def info(self, loop_since: int | None = None) -> dict[str, Any]:
+        """JSON-ready summary (``GET /api/sessions/{id}``); tick times after tick
+        ``loop_since`` only, if given."""
         g = self.game
         last = g.cycles[-1] if g.cycles else None
         decision = g.decision
@@ -648,7 +654,7 @@ class Session:
             "ticks": self.stats.ticks,
             "late_ticks": self.stats.late_ticks,
             "sim_resets": g.sim_resets,
-            "loop": self.stats.to_dict(),
+            "loop": self.stats.to_dict(loop_since),
             "last_decision": last_decision,
             "last_cycle": None if last is None else last.to_dict(),
         }

@@ -136,7 +136,11 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             manager.start()  # browsers will play: warm the game processes' zygote now
         if settings.recognize_workers > 0:
             state.workers = await RecognitionWorkers.start(
-                ms, settings.recognize_workers, state.limits, settings.recognize_timeout_s
+                ms,
+                settings.recognize_workers,
+                state.limits,
+                settings.recognize_timeout_s,
+                nice=settings.recognize_nice,
             )
         manager.start_reaper()
         openapi.install(app, ms.actions, ms.objects, settings.objects, settings.object_range_m)

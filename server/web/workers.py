@@ -25,6 +25,7 @@ import contextlib
 import gc
 import logging
 import multiprocessing
+import os
 import shutil
 import signal
 import socket
@@ -145,7 +146,7 @@ def _recv_exactly(sock: socket.socket, n: int) -> bytes | None:
     return b"".join(parts)
 
 
-def _worker_main(sock: socket.socket, models_dir: str, limits: Limits) -> None:
+def _worker_main(sock: socket.socket, models_dir: str, limits: Limits, nice: int = 0) -> None:
     """A worker process: load the model set, say ready, then answer requests until EOF.
 
     It ignores SIGINT and SIGTERM: a Ctrl-C or a service stop signals the
@@ -155,6 +156,8 @@ def _worker_main(sock: socket.socket, models_dir: str, limits: Limits) -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if nice:  # below the games: their 100-Hz loops come first on busy CPUs
+        os.nice(nice)
     from clp.model_io import load_model_set
 
     model_set = load_model_set(models_dir)
@@ -261,6 +264,7 @@ class RecognitionWorkers:
         timeout_s: each request's deadline (504 after it); a worker that has
             been on one request that long is killed and replaced.
         depth: requests outstanding per worker.
+        nice: how much lower than the server's the workers' CPU priority is.
     """
 
     def __init__(
@@ -270,6 +274,7 @@ class RecognitionWorkers:
         limits: Limits,
         timeout_s: float = 60.0,
         depth: int = 2,
+        nice: int = 0,
     ) -> None:
         if workers < 1 or depth < 1:
             raise ValueError(f"need workers >= 1 and depth >= 1, got {workers} and {depth}")
@@ -278,6 +283,7 @@ class RecognitionWorkers:
         self.limits = limits
         self.timeout_s = timeout_s
         self.depth = depth
+        self.nice = nice
         self._tmp: Path | None = None
         self._context = multiprocessing.get_context("spawn")
         self._slots = asyncio.Semaphore(workers * depth)
@@ -294,6 +300,7 @@ class RecognitionWorkers:
         workers: int,
         limits: Limits,
         timeout_s: float = 60.0,
+        nice: int = 0,
     ) -> RecognitionWorkers:
         """Spawn the workers and wait until each has loaded the models.
 
@@ -306,7 +313,7 @@ class RecognitionWorkers:
 
         tmp = Path(tempfile.mkdtemp(prefix="clp-workers-"))
         models_dir = save_model_set(model_set, tmp / "models")
-        pool = cls(models_dir, workers, limits, timeout_s)
+        pool = cls(models_dir, workers, limits, timeout_s, nice=nice)
         pool._tmp = tmp
         spawns: list[asyncio.Task[_Worker]] = []
         try:
@@ -327,7 +334,7 @@ class RecognitionWorkers:
         ours, theirs = socket.socketpair()
         process = self._context.Process(
             target=_worker_main,
-            args=(theirs, str(self.models_dir), self.limits),
+            args=(theirs, str(self.models_dir), self.limits, self.nice),
             name="clp-recognize",
             daemon=True,
         )

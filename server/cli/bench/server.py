@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import gc
+import itertools
 import json
 import logging
 import os
@@ -61,6 +62,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="paced run: each client starts a request every INTERVAL s (0: skip it)",
     )
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the loop run")
+    parser.add_argument(
+        "--games", type=int, default=1, help="browser games playing replays at once in the loop run"
+    )
+    parser.add_argument(
+        "--loop-clients",
+        type=int,
+        default=None,
+        help="REST clients recognizing back to back during the loop run (default: --clients)",
+    )
+    parser.add_argument(
+        "--loop-interval",
+        type=float,
+        default=0.0,
+        help="during the loop run each REST client starts a request every INTERVAL s "
+        "(default 0: back to back)",
+    )
+    parser.add_argument(
+        "--single-process",
+        action="store_true",
+        help="also run the loop run with every game a thread of the server process "
+        "(game_processes off), on a second server, in the same run",
+    )
     parser.add_argument("--skip-rest", action="store_true", help="only the game loop")
     parser.add_argument("--skip-loop", action="store_true", help="only the REST latency")
 
@@ -196,6 +219,7 @@ async def _load(
     requests: int,
     interval: float = 0.0,
     server_pid: int | None = None,
+    seconds: float | None = None,
 ) -> dict[str, Any]:
     """Latencies, errors and decided responses of ``clients`` concurrent clients
     sending ``requests`` each; the wall time and, given ``server_pid`` (Linux),
@@ -205,7 +229,9 @@ async def _load(
     Each client has its own keep-alive connection. ``interval`` 0: back to back
     (a saturating, closed loop); otherwise each client starts a request every
     ``interval`` s (staggered), as players submitting a 2-s movement each would.
-    A response counts as an error unless it is a 200 with a recognition result.
+    Given ``seconds``, each client stops after that long instead of after
+    ``requests``. A response counts as an error unless it is a 200 with a
+    recognition result.
     """
     latencies: list[float] = []
     errors = decided = 0
@@ -219,7 +245,10 @@ async def _load(
     async def worker(k: int) -> None:
         nonlocal errors, decided
         start = time.perf_counter() + interval * k / clients
-        for i in range(requests):
+        end = None if seconds is None else start + seconds
+        for i in range(requests) if end is None else itertools.count():
+            if end is not None and time.perf_counter() >= end:
+                break
             if interval > 0:
                 await asyncio.sleep(max(0.0, start + i * interval - time.perf_counter()))
             t0 = time.perf_counter()
@@ -312,42 +341,13 @@ def _viewer(url: str, stop: threading.Event, counts: dict[str, Any]) -> None:
                     counts["session"] = found.group(1).decode()
 
 
-def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
-    from clp.recordings import read_dataset
-
-    http = httpx.Client(base_url=url, timeout=30)
-    stop = threading.Event()
-    counts: dict[str, Any] = {"messages": 0, "bytes": 0}
-    viewer = threading.Thread(target=_viewer, args=(url, stop, counts), daemon=True)
-    viewer.start()
-    deadline = time.monotonic() + 30
-    while "session" not in counts and time.monotonic() < deadline:
-        time.sleep(0.2)
-    session_id = counts.get("session")
-    if session_id is None:
-        raise RuntimeError("the viewer's session did not appear")
-    # Let the viewer receive the scene (meshes) before measuring.
-    while counts["bytes"] < 1_000_000 and time.monotonic() < deadline:
-        time.sleep(0.2)
-    time.sleep(1.0)
-    name = read_dataset(dataset).name
-    recs = [r.name for r in read_dataset(dataset).test()]
-    before = http.get(f"/api/sessions/{session_id}").json()
-    t_end = time.monotonic() + seconds
-    k = 0
-    while time.monotonic() < t_end:
-        http.post(f"/api/sessions/{session_id}/replay", json={"recording": f"{name}/{recs[k]}"})
-        k = (k + 1) % len(recs)
-        time.sleep(min(3.0, max(0.0, t_end - time.monotonic())))
-    after = http.get(f"/api/sessions/{session_id}").json()
-    stop.set()
-    viewer.join(5)
+def _game_figures(before: dict[str, Any], after: dict[str, Any]) -> dict[str, Any]:
+    """One game's loop over the measured window (``after`` read with ``loop_since``)."""
     ticks = after["ticks"] - before["ticks"]
     late = after["late_ticks"] - before["late_ticks"]
     skipped = after["loop"]["skipped_ticks"] - before["loop"]["skipped_ticks"]
+    score = after["score"]
     return {
-        "seconds": seconds,
-        "replays": k,
         "ticks": ticks,
         "late_ticks": late,
         "skipped_ticks": skipped,
@@ -355,16 +355,111 @@ def _loop_run(url: str, dataset: str, seconds: float) -> dict[str, Any]:
         "tick_ms_p50": after["loop"]["tick_ms_p50"],
         "tick_ms_p99": after["loop"]["tick_ms_p99"],
         "tick_ms_max": after["loop"]["tick_ms_max"],
-        "cycles": after["score"]["right"] + after["score"]["wrong"] + after["score"]["undecided"],
-        "viewer_messages": counts["messages"],
-        "viewer_mbytes": round(counts["bytes"] / 1e6, 2),
+        "cycles": score["right"] + score["wrong"] + score["undecided"],
+        "pid": (after.get("process") or {}).get("pid"),
     }
 
 
-def start_server(models: str, dataset: str, log: Any = None) -> tuple[subprocess.Popen[bytes], str]:
+def _loop_run(
+    url: str,
+    dataset: str,
+    seconds: float,
+    games: int = 1,
+    rest_clients: int = 0,
+    bodies: list[bytes] | None = None,
+    interval: float = 0.0,
+) -> dict[str, Any]:
+    """``games`` browser games replaying test recordings for ``seconds`` while
+    ``rest_clients`` recognize (back to back, or one request every ``interval`` s
+    each); per game and worst-game figures.
+
+    The load generator's thread runs at niceness 10: it stands for clients on
+    other machines, and should not take the CPUs from the server it measures.
+    """
+    from clp.recordings import read_dataset
+
+    http = httpx.Client(base_url=url, timeout=30)
+    stop = threading.Event()
+    counts: list[dict[str, Any]] = [{"messages": 0, "bytes": 0} for _ in range(games)]
+    viewers = [threading.Thread(target=_viewer, args=(url, stop, c), daemon=True) for c in counts]
+    for viewer in viewers:
+        viewer.start()
+    deadline = time.monotonic() + 90
+    # Each viewer's session appears, and it receives the scene (meshes) before measuring.
+    while any("session" not in c or c["bytes"] < 1_000_000 for c in counts):
+        if time.monotonic() > deadline:
+            raise RuntimeError("the viewers' sessions did not appear")
+        time.sleep(0.2)
+    time.sleep(1.0)
+    ids = [str(c["session"]) for c in counts]
+    dataset_ = read_dataset(dataset)
+    recs = [r.name for r in dataset_.test()]
+    before = {sid: http.get(f"/api/sessions/{sid}").json() for sid in ids}
+    rest: dict[str, Any] = {}
+    loader = None
+    if rest_clients > 0 and bodies:
+
+        def load() -> None:
+            os.setpriority(os.PRIO_PROCESS, 0, 10)  # this thread only (Linux)
+            rest.update(uvloop.run(_load(url, bodies, rest_clients, 0, interval, seconds=seconds)))
+
+        loader = threading.Thread(target=load, daemon=True)
+        loader.start()
+    t_end = time.monotonic() + seconds
+    k = 0
+    while time.monotonic() < t_end:
+        for j, sid in enumerate(ids):
+            recording = f"{dataset_.name}/{recs[(k + j) % len(recs)]}"
+            http.post(f"/api/sessions/{sid}/replay", json={"recording": recording})
+        k += 1
+        time.sleep(min(3.0, max(0.0, t_end - time.monotonic())))
+    if loader is not None:
+        loader.join(seconds + 60)
+    after = {
+        sid: http.get(f"/api/sessions/{sid}", params={"loop_since": before[sid]["ticks"]}).json()
+        for sid in ids
+    }
+    stop.set()
+    for viewer in viewers:
+        viewer.join(5)
+    per_game = [_game_figures(before[sid], after[sid]) for sid in ids]
+    out: dict[str, Any] = {
+        "games": games,
+        "seconds": seconds,
+        "replays": k * games,
+        "ticks": sum(g["ticks"] for g in per_game),
+        "late_ticks": sum(g["late_ticks"] for g in per_game),
+        "skipped_ticks": sum(g["skipped_ticks"] for g in per_game),
+        "late_percent": max(g["late_percent"] for g in per_game),
+        "tick_ms_p50": float(np.median([g["tick_ms_p50"] for g in per_game])),
+        "tick_ms_p99": max(g["tick_ms_p99"] for g in per_game),
+        "tick_ms_max": max(g["tick_ms_max"] for g in per_game),
+        "cycles": sum(g["cycles"] for g in per_game),
+        "viewer_messages": sum(c["messages"] for c in counts),
+        "viewer_mbytes": round(sum(c["bytes"] for c in counts) / 1e6, 2),
+        "per_game": per_game,
+        "rest_clients": rest_clients if loader is not None else 0,
+        "rest_interval_s": interval,
+    }
+    if rest.get("latencies"):
+        ms = np.asarray(rest["latencies"]) * 1e3
+        out["rest"] = {
+            "requests": int(ms.size),
+            "errors": rest["errors"],
+            "p50_ms": round(float(np.percentile(ms, 50)), 1),
+            "p99_ms": round(float(np.percentile(ms, 99)), 1),
+            "throughput_rps": round(ms.size / rest["wall"], 1),
+        }
+    return out
+
+
+def start_server(
+    models: str, dataset: str, log: Any = None, env: dict[str, str] | None = None
+) -> tuple[subprocess.Popen[bytes], str]:
     """``clp serve`` in a subprocess on free loopback ports, once it answers; (process, URL).
 
-    Its stderr goes to ``log`` (default: this process's); it is stopped if it fails to start.
+    Its stderr goes to ``log`` (default: this process's); ``env`` adds to its environment;
+    it is stopped if it fails to start.
     """
     port, viser_port = free_port(), free_port()
     url = f"http://127.0.0.1:{port}/"
@@ -376,7 +471,7 @@ def start_server(models: str, dataset: str, log: Any = None) -> tuple[subprocess
     server = subprocess.Popen(
         cmd,
         cwd=REPO,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
         stdout=subprocess.DEVNULL,
         stderr=log,
     )
@@ -460,9 +555,22 @@ def run(args: argparse.Namespace) -> int:
             reference["after_ms"] = reference_ms(model_set, bodies)
             out["reference"] = {"cpu_ms_per_request": reference}
         if not args.skip_loop:
-            out["game_loop"] = _loop_run(url, args.dataset, args.seconds)
+            clients = args.clients if args.loop_clients is None else args.loop_clients
+            bodies = _trajectories(args.dataset)
+            out["game_loop"] = _loop_run(
+                url, args.dataset, args.seconds, args.games, clients, bodies, args.loop_interval
+            )
     finally:
         stop_server(server)
+    if args.single_process and not args.skip_loop:
+        # The same run with every game a thread of the server process, for comparison.
+        server, url = start_server(args.models, args.dataset, env={"CLP_GAME_PROCESSES": "0"})
+        try:
+            out["game_loop_single_process"] = _loop_run(
+                url, args.dataset, args.seconds, args.games, clients, bodies, args.loop_interval
+            )
+        finally:
+            stop_server(server)
     if args.json:
         print(json.dumps(out))
         return 0
@@ -494,13 +602,23 @@ def run(args: argparse.Namespace) -> int:
             f"  reference (the same requests in one process, one at a time): "
             f"{ref['before_ms']} ms of CPU per request before, {ref['after_ms']} ms after"
         )
-    if "game_loop" in out:
-        g = out["game_loop"]
+    for key, how in (("game_loop", "a process per game"), ("game_loop_single_process", "threads")):
+        if key not in out:
+            continue
+        g = out[key]
+        rest = g.get("rest")
+        during = (
+            f"while {g['rest_clients']} REST clients recognized ({rest['requests']} requests, "
+            f"p50 {rest['p50_ms']} ms, {rest['errors']} errors)"
+            if rest
+            else "without REST load"
+        )
         print(
-            f"game loop, one viewer session, {g['seconds']:g} s ({g['replays']} replays, "
-            f"{g['cycles']} cycles): {g['late_ticks']} late of {g['ticks']} ticks "
-            f"({g['late_percent']:.2f} %, target ≤ 1 %), tick p50 {g['tick_ms_p50']:.2f} ms, "
-            f"p99 {g['tick_ms_p99']:.2f} ms, max {g['tick_ms_max']:.1f} ms; viewer got "
+            f"game loop ({how}), {g['games']} browser games, {g['seconds']:g} s {during}: "
+            f"{g['replays']} replays, {g['cycles']} cycles; worst game {g['late_percent']:.2f} % "
+            f"late (target ≤ 1 %), tick p99 {g['tick_ms_p99']:.2f} ms (≤ 5), max "
+            f"{g['tick_ms_max']:.1f} ms (≤ 20), median p50 {g['tick_ms_p50']:.2f} ms; "
+            f"{g['late_ticks']} late of {g['ticks']} ticks in all; viewers got "
             f"{g['viewer_messages']} messages ({g['viewer_mbytes']} MB)"
         )
     return 0

@@ -31,11 +31,11 @@ import contextlib
 import json
 import logging
 import math
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import orjson
-from fastapi import APIRouter, HTTPException, Response, WebSocket, WebSocketDisconnect
+from fastapi import APIRouter, HTTPException, Query, Response, WebSocket, WebSocketDisconnect
 
 from clp.evaluation import Condition
 from clp.recognition import hypothesis_labels
@@ -67,10 +67,10 @@ def _session(state: AppState, session_id: str) -> GameSession:
     return session
 
 
-def _info(session: GameSession) -> SessionOut:
+def _info(session: GameSession, loop_since: int | None = None) -> SessionOut:
     """The session's summary; 404 once it is closed, 503 if its game does not answer."""
     try:
-        return SessionOut.model_validate(session.info())
+        return SessionOut.model_validate(session.info(loop_since))
     except SessionClosed as exc:
         raise HTTPException(404, str(exc)) from None
     except TimeoutError as exc:
@@ -132,9 +132,20 @@ def list_sessions(state: State) -> SessionList:
     summary="One session",
     responses=error_responses(404, 503),
 )
-def get_session(session_id: str, state: State) -> SessionOut:
+def get_session(
+    session_id: str,
+    state: State,
+    loop_since: Annotated[
+        int | None,
+        Query(
+            ge=0,
+            description="Tick-time percentiles and maximum over the ticks after this one "
+            "only (of the last 30 000 to 60 000 kept); default: over all kept.",
+        ),
+    ] = None,
+) -> SessionOut:
     """Phase, score, loop statistics and the last decision of a session."""
-    return _info(_session(state, session_id))
+    return _info(_session(state, session_id), loop_since)
 
 
 @router.delete(

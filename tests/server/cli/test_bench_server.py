@@ -64,3 +64,22 @@ def test_the_reference_times_requests_in_this_process(model_set, paper_test):
     bodies = [json.dumps(body_of(rec)).encode() for rec in paper_test[:3]]
     ms = reference_ms(model_set, bodies, passes=2)
     assert 0.1 < ms < 1000  # milliseconds of CPU per request, measured
+
+
+def test_the_loop_run_measures_each_game_under_rest_load(model_set, paper_test):
+    from server.cli.bench.server import _loop_run
+    from server.settings import REPO
+
+    settings = Settings(port=0, viser_port=0, max_sessions=2, recognize_workers=1)
+    bodies = [json.dumps(body_of(rec, include_rollouts=False)).encode() for rec in paper_test[:4]]
+    with LiveServer(settings, model_set) as server:
+        out = _loop_run(server.url, str(REPO / "recordings" / "paper-protocol"), 4.0, 2, 2, bodies)
+    assert out["games"] == 2 and len(out["per_game"]) == 2
+    pids = {g["pid"] for g in out["per_game"]}
+    assert len(pids) == 2 and os.getpid() not in pids  # each game in a process of its own
+    for game in out["per_game"]:
+        assert game["ticks"] > 200 and game["tick_ms_max"] >= game["tick_ms_p99"] > 0
+    assert out["late_percent"] == max(g["late_percent"] for g in out["per_game"])
+    assert out["tick_ms_max"] == max(g["tick_ms_max"] for g in out["per_game"])
+    assert out["rest"]["requests"] > 0 and out["rest"]["errors"] == 0
+    assert out["viewer_messages"] > 0 and out["replays"] == 4
