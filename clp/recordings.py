@@ -144,7 +144,7 @@ class Recording:
         object.__setattr__(self, "wrist", wrist)
         object.__setattr__(self, "objects", MappingProxyType(objects))
 
-    def __reduce__(self) -> tuple[type[Recording], tuple[object, ...]]:
+    def __reduce__(self) -> tuple[type[Recording], tuple[Any, ...]]:
         # Picklable (to hand to another process) although ``objects`` is read-only.
         fields = (self.t, self.wrist, dict(self.objects), self.action, self.object, self.name)
         return (type(self), fields)
