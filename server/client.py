@@ -29,7 +29,7 @@ from websockets.sync.client import connect
 
 from clp.recordings import MANIFEST, Recording, read_recording
 from server.game.catalogue import label_from_name
-from server.game.events import Closed, CycleEnded, Error, GameEvent, Ready, parse_event
+from server.game.events import Closed, CycleEnded, Error, GameEvent, Ready, Restarted, parse_event
 from server.game.messages import ClientMessage, End, Sample, Start
 
 
@@ -213,6 +213,7 @@ class GameClient:
         counts: dict[str, int] = {}
         cycle: CycleEnded | None = None
         errors: list[str] = []
+        restarted = False
         while True:
             try:
                 event = self._events.get(timeout=self.timeout)
@@ -227,8 +228,12 @@ class GameClient:
                 errors.append(event.message)
             elif isinstance(event, Closed):
                 raise ConnectionError(f"session closed: {event.reason}")
+            elif isinstance(event, Restarted):
+                restarted = True
             elif isinstance(event, Ready):
                 break
+        if restarted:  # the samples went partly to the old game, partly to the new one
+            raise RuntimeError(f"{recording.name}: {errors[-1] if errors else 'restarted'}")
         if cycle is None:
             raise RuntimeError(f"{recording.name}: the server reported no cycle ({errors})")
         return PlayResult(
