@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,9 @@ from server.paths import SOURCE_ROOT, data_home, default_dataset, package_data
 
 #: The repository root in a source checkout (tests and benchmarks read files there).
 REPO = SOURCE_ROOT
+
+#: What ``Settings.instance`` may be: a header value and an HAProxy cookie value alike.
+_INSTANCE_NAME = re.compile(r"[A-Za-z0-9_.-]{0,64}")
 
 
 @dataclass(frozen=True)
@@ -101,6 +105,9 @@ class Settings:
     """Processes that run ``POST /api/recognize`` (0: threads of the server process)."""
     recognize_timeout_s: float = 60.0
     """A recognition taking longer gets a 504, and its worker process is replaced."""
+    instance: str = ""
+    """This server's name behind a reverse proxy: sent as the ``X-CLP-Instance`` header of
+    every HTTP response and as ``instance`` in ``/api/health`` (empty: no header)."""
 
     def __post_init__(self) -> None:
         folders = ("models_dir", "dataset_dir", "recordings_dir", "web_assets_dir", "uploads_dir")
@@ -142,6 +149,11 @@ class Settings:
         for name in (*positive, "max_pending_events", "max_parallel_uploads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not _INSTANCE_NAME.fullmatch(self.instance):
+            raise ValueError(
+                "instance must be at most 64 letters, digits, '_', '.' or '-', "
+                f"got {self.instance!r}"
+            )
         object.__setattr__(self, "cors_origins", tuple(self.cors_origins))
 
     @property

@@ -32,7 +32,7 @@ from server.game.sessions import SessionManager
 from server.game.uploads import UploadStore
 from server.settings import Settings
 from server.web import log_redaction, openapi
-from server.web.middleware import BodyLimit, BodyRules, RecognizeFastPath
+from server.web.middleware import BodyLimit, BodyRules, InstanceHeader, RecognizeFastPath
 from server.web.routers import models, pages, recognition, recordings, sessions
 from server.web.routers.deps import AppState
 from server.web.schemas import MAX_COORDINATE, MAX_TIME
@@ -52,11 +52,12 @@ Play it in the browser at [/](/) or headlessly with `clp client play`.
 
 
 class _App(FastAPI):
-    """FastAPI inside a front of its own: CORS (when on), the body limit and the recognize
-    fast path (``server.web.middleware``), in that order, around FastAPI's whole middleware
-    stack. A relayed ``POST /api/recognize`` so passes none of FastAPI's error, telemetry
-    and body-size layers (what they did for it, the front does: the 413, the errors of the
-    workers' pool), and every other request passes the front first as before."""
+    """FastAPI inside a front of its own: the instance's header (when named), CORS (when on),
+    the body limit and the recognize fast path (``server.web.middleware``), in that order,
+    around FastAPI's whole middleware stack. A relayed ``POST /api/recognize`` so passes
+    none of FastAPI's error, telemetry and body-size layers (what they did for it, the front
+    does: the 413, the errors of the workers' pool), and every other request passes the
+    front first as before."""
 
     front: Callable[[ASGIApp], ASGIApp] | None = None
     """What wraps the stack (create_app sets it)."""
@@ -212,6 +213,8 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
                 allow_methods=["GET", "POST", "DELETE"],
                 allow_headers=["content-type"],
             )
+        if settings.instance:
+            outer = InstanceHeader(outer, settings.instance)
         return outer
 
     app.front = front
@@ -226,6 +229,7 @@ def create_app(settings: Settings | None = None, model_set: ModelSet | None = No
             return {"status": "starting"}
         return {
             "status": "ok",
+            "instance": settings.instance or None,
             "dataset": state.model_set.dataset_name,
             "sessions": len(state.sessions),
             "max_sessions": settings.max_sessions,

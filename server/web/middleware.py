@@ -11,7 +11,8 @@ does that below the body limit (and CORS, when on) but above FastAPI's
 routing, dependencies and response classes, which added nothing to it but
 cost: 0.26 of the server process's 0.64 ms per request under 20 clients.
 The three are put in front of FastAPI's own middleware stack
-(``server.web.app._App``).
+(``server.web.app._App``), and :class:`InstanceHeader`, when the server has a
+name (``Settings.instance``), in front of them all.
 """
 
 from __future__ import annotations
@@ -256,3 +257,24 @@ class BodyRules:
             return dict(await receive())
 
         await self.app(scope, replay, send)
+
+
+class InstanceHeader:
+    """Add ``X-CLP-Instance: <name>`` to every HTTP response: which of the servers behind a
+    reverse proxy answered (``docs/deploy.md``)."""
+
+    def __init__(self, app: Any, name: str) -> None:
+        self.app = app
+        self.header = (b"x-clp-instance", name.encode("ascii"))
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def named_send(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                message = {**message, "headers": [*message.get("headers", ()), self.header]}
+            await send(message)
+
+        await self.app(scope, receive, named_send)

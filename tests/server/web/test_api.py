@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from clp.recognition import recognize
+from server.settings import Settings
 from tests.helpers import assert_close
 from tests.server.conftest import body_of, objects_of
 
@@ -27,6 +28,23 @@ def test_health_and_pages(client):
     schema = client.get("/openapi.json").json()
     assert "/api/recognize" in schema["paths"] and "/api/sessions/{session_id}" in schema["paths"]
     assert client.get("/viser/").status_code == 404  # no scene in these tests
+
+
+def test_a_named_instance_says_so_on_every_response(make_client, recognized_right):
+    named = make_client(instance="clp7")
+    assert named.get("/api/health").json()["instance"] == "clp7"
+    responses = [
+        named.get("/"),
+        named.get("/api/no-such-route"),
+        named.post("/api/recognize", json=body_of(recognized_right)),
+        named.post("/api/sessions", json={}),
+    ]
+    assert [r.headers.get("x-clp-instance") for r in responses] == ["clp7"] * 4
+    plain = make_client()
+    assert plain.get("/api/health").json()["instance"] is None
+    assert "x-clp-instance" not in plain.get("/").headers
+    with pytest.raises(ValueError, match="instance must be at most 64 letters"):
+        Settings(instance="clp 7")
 
 
 def test_models(client, model_set):
