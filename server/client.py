@@ -1,11 +1,13 @@
 """The headless client: play recordings against a running game server.
 
-It opens one API session (``POST /api/sessions``), and for every recording
-sends over the session's WebSocket a ``start`` (name, label, object
-positions), the wrist samples with the recording's own time stamps, and an
-``end``; it collects the game's events until ``ready`` and reports what the
-robot decided and did. In real time the samples are paced by their time
-stamps; ``fast`` streams them as fast as the server accepts them.
+It opens one API session (``POST /api/sessions``) and its WebSocket, which
+carries the cookies that request got (behind a reverse proxy, the cookie that
+keeps a player on one instance, ``docs/deploy.md``). For every recording it
+sends over the WebSocket a ``start`` (name, label, object positions), the
+wrist samples with the recording's own time stamps, and an ``end``; it
+collects the game's events until ``ready`` and reports what the robot decided
+and did. In real time the samples are paced by their time stamps; ``fast``
+streams them as fast as the server accepts them.
 
 The server feeds exactly these samples to the same causal recognizer that
 ``clp evaluate`` runs, so over a data set's test split the client's success
@@ -179,9 +181,16 @@ class GameClient:
             raise RuntimeError(r.json().get("detail", "the server is full"))
         r.raise_for_status()
         self.session_id: str = r.json()["id"]
+        path = f"/api/sessions/{self.session_id}/ws"
+        # The cookies the server set (a reverse proxy's stickiness cookie among them) go
+        # with the WebSocket too, so that it reaches the instance holding the session.
+        cookie = self.http.build_request("GET", path).headers.get("cookie")
         ws_url = self.base.replace("http://", "ws://").replace("https://", "wss://")
         self.ws = connect(
-            f"{ws_url}/api/sessions/{self.session_id}/ws", open_timeout=timeout, max_size=None
+            f"{ws_url}{path}",
+            open_timeout=timeout,
+            max_size=None,
+            additional_headers=None if cookie is None else {"Cookie": cookie},
         )
         self._events: queue.Queue[GameEvent | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
