@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # Enough for the game: the core and the [game] extra.
 GAME_STAMP := $(VENV)/.installed-game
 
-.PHONY: run test lint format typecheck clean
+.PHONY: run run-proxied test lint format typecheck clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -23,6 +23,12 @@ $(GAME_STAMP): pyproject.toml | $(BIN)/python
 
 run: $(GAME_STAMP)
 	$(BIN)/clp serve
+
+# The game on http://127.0.0.1:8000 through HAProxy, in front of INSTANCES clp serve
+# (docs/deploy.md); needs Debian's haproxy (apt-get install haproxy).
+INSTANCES ?= 2
+run-proxied: $(GAME_STAMP)
+	$(BIN)/clp deploy run --instances $(INSTANCES)
 
 # The suite includes tests/test_install.py: the wheel in fresh virtual environments.
 test: $(STAMP)

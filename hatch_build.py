@@ -1,7 +1,7 @@
 """Hatch build hook: the package data goes into a built wheel, not an editable install.
 
-The landing page and the default data set live in the repository's
-``web_assets/`` and ``recordings/``. A wheel carries copies of them under
+The landing page, the default data set and the HAProxy template live in the
+repository's ``web_assets/``, ``recordings/`` and ``deploy/``. A wheel carries copies of them under
 ``server/_data/``, which ``server.paths`` reads; an editable install reads the
 checkout's folders themselves, so it gets no copies.
 """
@@ -12,9 +12,10 @@ from typing import Any
 
 from hatchling.builders.hooks.plugin.interface import BuildHookInterface
 
-#: Repository path → path in the wheel. Only what ``clp serve`` needs (7 MB).
+#: Repository path → path in the wheel. Only what ``clp serve`` and ``clp deploy`` need (7 MB).
 PACKAGE_DATA = {
     "web_assets": "server/_data/web_assets",
+    "deploy/haproxy.cfg": "server/_data/deploy/haproxy.cfg",
     "recordings/README.md": "server/_data/recordings/README.md",
     "recordings/paper-protocol": "server/_data/recordings/paper-protocol",
 }

@@ -1,9 +1,10 @@
 """Where the program reads its package data and where it writes.
 
 Package data is read-only and ships with the package: the landing page's files
-(``web_assets``) and the default data set (``recordings/paper-protocol``). In
-an installed wheel they sit in ``server/_data/`` (copied there from the
-repository's ``web_assets/`` and ``recordings/`` when the wheel is built); in a
+(``web_assets``), the default data set (``recordings/paper-protocol``) and the
+HAProxy template of ``clp deploy`` (``deploy/haproxy.cfg``). In an installed
+wheel they sit in ``server/_data/`` (copied there from the repository's
+``web_assets/``, ``recordings/`` and ``deploy/`` when the wheel is built); in a
 source checkout they are those folders themselves.
 
 Everything the program writes goes to one data folder, :func:`data_home`:
@@ -34,7 +35,7 @@ APP_NAME = "clp-game"
 
 
 def package_data(name: str) -> Path:
-    """The packaged folder ``name`` (``"web_assets"`` or ``"recordings"``).
+    """The packaged folder ``name`` (``"web_assets"``, ``"recordings"`` or ``"deploy"``).
 
     Raises:
         FileNotFoundError: neither the installed copy nor a source checkout has it.

@@ -37,6 +37,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "bench",
     "robot",
     "serve",
+    "deploy",
     "client",
     "report",
     "lasa",
