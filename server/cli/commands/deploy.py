@@ -16,6 +16,7 @@ import logging
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -249,6 +250,17 @@ def _stop(children: Sequence[_Child]) -> None:
         child.relay.join(5)
 
 
+def _check_free(host: str, port: int) -> None:
+    """RuntimeError if something listens on ``host:port`` (HAProxy would share the port with
+    another HAProxy, and a health check could reach another deployment's instance)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((host.strip("[]"), port))
+        except OSError as exc:
+            raise RuntimeError(f"cannot use {host}:{port}: {exc.strerror}") from None
+
+
 def _wait_until_served(child: _Child, url: str, instance: str | None) -> None:
     """Until ``url``'s ``/api/health`` is ok (and names ``instance``, if given)."""
     import httpx
@@ -308,6 +320,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     instances = named([f"{settings.host}:{p}" for p in ports])
     bind = f"{args.host}:{args.port}"
     config = RUN_GLOBAL + haproxy_config(bind, instances)
+    for host, port in [(args.host, args.port), *((settings.host, p) for p in ports)]:
+        _check_free(host, port)
     level = args.log_level or logging.getLevelName(logging.getLogger().getEffectiveLevel())
     children: list[_Child] = []
     previous = signal.signal(signal.SIGTERM, _terminate)

@@ -5,7 +5,7 @@ recognition worker each, the shared small model set) on free loopback ports
 and play through the proxy with the headless client. They share that one
 deployment and run in this file's order: a game sticks to one instance,
 ``POST /api/recognize`` reaches both, then one instance is killed, and last
-Ctrl-C stops everything. They are skipped when HAProxy is not installed
+SIGTERM stops everything. They are skipped when HAProxy is not installed
 (``.ci/run`` installs Debian's ``haproxy``).
 """
 
@@ -152,7 +152,7 @@ def deployment(small_model_set: ModelSet, tmp_path_factory) -> Iterator[Deployme
         yield d
     finally:
         if runner.poll() is None:
-            runner.send_signal(signal.SIGINT)
+            runner.send_signal(signal.SIGTERM)
             try:
                 runner.wait(60)
             except subprocess.TimeoutExpired:
@@ -241,10 +241,11 @@ def test_an_instance_that_dies_is_taken_out(deployment, recognized_right: Record
 
 
 @needs_haproxy
-def test_ctrl_c_stops_haproxy_and_every_instance(deployment):
+def test_sigterm_stops_haproxy_and_every_instance(deployment):
     d = deployment
-    d.runner.send_signal(signal.SIGINT)
-    assert d.runner.wait(60) == 130, d.text()
+    d.runner.send_signal(signal.SIGTERM)  # not SIGINT: a background job may ignore that one
+    assert d.runner.wait(60) == 0, d.text()
+    assert "SIGTERM: stopping HAProxy and the instances" in d.text()
     for name, pid in d.pids.items():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
