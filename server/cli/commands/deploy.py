@@ -293,6 +293,10 @@ def _terminate(signum: int, frame: object) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     import shutil
 
+    # Here, so that without the [game] extra its one message comes before anything starts.
+    import httpx  # noqa: F401
+    import uvicorn  # noqa: F401
+
     from clp.model_io import model_set_exists
     from server.cli.commands.core import train_with_progress
     from server.settings import Settings
