@@ -28,8 +28,8 @@ saying what happened and a :class:`~server.game.events.Restarted` event; the
 round in progress and the score are lost, other games are not touched.
 More than ``MAX_RESTARTS`` within ``RESTART_WINDOW_S`` close the session.
 
-Messages are pickled tuples between processes of this server only (a
-socket pair each, never a file or a network port).
+Messages are the frozen dataclasses below, pickled between processes of
+this server only (a socket pair each, never a file or a network port).
 """
 
 from __future__ import annotations
@@ -117,6 +117,167 @@ def describe_exit(status: int | None) -> str:
     return f"it exited with code {os.WEXITSTATUS(status)}"
 
 
+# ---- the messages between the processes (pickled, over socket pairs) ----------------
+
+
+@dataclass(frozen=True)
+class Play:
+    """Replay a recording."""
+
+    recording: Recording
+    condition: Condition
+
+
+@dataclass(frozen=True)
+class Drag:
+    """Switch to a dragged marker at ``position``."""
+
+    position: Array
+
+
+@dataclass(frozen=True)
+class Move:
+    """The dragged marker's new position."""
+
+    position: Array
+
+
+@dataclass(frozen=True)
+class Visible:
+    """Show or hide the dragged marker."""
+
+    visible: bool
+
+
+@dataclass(frozen=True)
+class StopActor:
+    """Nobody plays."""
+
+
+@dataclass(frozen=True)
+class SetThreshold:
+    """Change Υ."""
+
+    value: float
+
+
+@dataclass(frozen=True)
+class ResetScore:
+    """Start counting again."""
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """Streamed WebSocket messages of an API session."""
+
+    items: list[SessionInput]
+
+
+@dataclass(frozen=True)
+class InfoRequest:
+    """Ask for :meth:`Session.info`."""
+
+    request: int
+    loop_since: int | None
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Close the game (the process then exits)."""
+
+    reason: str
+
+
+Command = Play | Drag | Move | Visible | StopActor | SetThreshold | ResetScore | Inputs | Stop
+"""What the server sends a game process (and :class:`InfoRequest`)."""
+
+
+@dataclass(frozen=True)
+class GameReady:
+    """The game is built and its loop about to start."""
+
+    table: TableInfo
+
+
+@dataclass(frozen=True)
+class GameFailed:
+    """The game could not be built."""
+
+    message: str
+
+
+@dataclass(frozen=True)
+class Update:
+    """Events since the last update, the latest snapshot (a viewer's game, at the scene's
+    rate), the actor, and how many streamed messages the game has handled."""
+
+    events: list[GameEvent]
+    snapshot: GameSnapshot | None
+    actor: str
+    handled: int
+
+
+@dataclass(frozen=True)
+class InfoReply:
+    """The answer to an :class:`InfoRequest`."""
+
+    request: int
+    info: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class GameClosed:
+    """The session is over; the process exits."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Open:
+    """Server → zygote: fork a game process for ``spec`` (its socket follows)."""
+
+    request: int
+    spec: GameSpec
+
+
+@dataclass(frozen=True)
+class Warm:
+    """Zygote → server: loaded and warm, ready to fork."""
+
+    pid: int
+
+
+@dataclass(frozen=True)
+class Opened:
+    """Zygote → server: the game process of request ``request`` is ``pid``."""
+
+    request: int
+    pid: int
+
+
+@dataclass(frozen=True)
+class Exited:
+    """Zygote → server: game process ``pid`` ended with ``waitpid`` status ``status``."""
+
+    pid: int
+    status: int
+
+
+#: What ``ps``, ``top`` and ``/proc/<pid>/comm`` call the zygote and the game processes.
+ZYGOTE_NAME = "clp-zygote"
+GAME_NAME = "clp-game"
+
+
+def set_process_name(name: str) -> None:
+    """Name this process (Linux ``prctl(PR_SET_NAME)``; elsewhere nothing)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").prctl(15, name.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
 # ---- the game process ----------------------------------------------------------------
 
 
@@ -138,7 +299,7 @@ class _Relay:
         if not isinstance(event, Closed):  # the server's side says that itself
             self.outbox.put(event)
 
-    def send(self, message: tuple[Any, ...]) -> None:
+    def send(self, message: Update | InfoReply | GameClosed) -> None:
         with self._send_lock:
             self.conn.send(message)
 
@@ -148,33 +309,32 @@ class _Relay:
         try:
             while True:
                 message = self.conn.recv()
-                kind = message[0]
-                if kind == "input":
-                    for item in message[1]:
+                if isinstance(message, Inputs):
+                    for item in message.items:
                         if session.put_nowait(item):
                             self.inputs += 1
-                elif kind == "move":
+                elif isinstance(message, Move):
                     if self.drag is not None:
-                        self.drag.move(message[1])
-                elif kind == "visible":
+                        self.drag.move(message.position)
+                elif isinstance(message, Visible):
                     if self.drag is not None:
-                        self.drag.set_visible(message[1])
-                elif kind == "play":
+                        self.drag.set_visible(message.visible)
+                elif isinstance(message, Play):
                     self.drag = None
-                    session.play(message[1], message[2])
-                elif kind == "drag":
-                    self.drag = session.drag(message[1])
-                elif kind == "stop_actor":
+                    session.play(message.recording, message.condition)
+                elif isinstance(message, Drag):
+                    self.drag = session.drag(message.position)
+                elif isinstance(message, StopActor):
                     self.drag = None
                     session.stop_actor()
-                elif kind == "threshold":
-                    session.set_threshold(message[1])
-                elif kind == "reset_score":
+                elif isinstance(message, SetThreshold):
+                    session.set_threshold(message.value)
+                elif isinstance(message, ResetScore):
                     session.reset_score()
-                elif kind == "info":
-                    self.send(("reply", message[1], session.info(message[2])))
-                elif kind == "stop":
-                    session.stop(message[1])
+                elif isinstance(message, InfoRequest):
+                    self.send(InfoReply(message.request, session.info(message.loop_since)))
+                elif isinstance(message, Stop):
+                    session.stop(message.reason)
                     return
         except (EOFError, OSError):
             session.stop("the server closed the game")
@@ -209,14 +369,14 @@ class _Relay:
             if events or snapshot is not None or done or now - last_sent >= HEARTBEAT_S:
                 handled = self.inputs - session.queued_inputs()
                 try:
-                    self.send(("update", events, snapshot, session.actor.kind, handled))
+                    self.send(Update(events, snapshot, session.actor.kind, handled))
                 except OSError:  # the server's end is closed: nobody to play for
                     session.stop("the server closed the game")
                     return
                 last_sent = now
             if done or self._gone.is_set():
                 with contextlib.suppress(Exception):
-                    self.send(("closed", session.closed_reason or "closed"))
+                    self.send(GameClosed(session.closed_reason or "closed"))
                 return
 
 
@@ -234,9 +394,9 @@ def _game_main(
         game = Game(model_set, objects, robot, threshold=spec.threshold)
         session = Session(spec.session_id, spec.kind, game, settings, spec.events_every)
     except Exception as exc:
-        conn.send(("failed", f"{type(exc).__name__}: {exc}"))
+        conn.send(GameFailed(f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(("ready", session.table))
+    conn.send(GameReady(session.table))
     relay = _Relay(conn, session, settings)
     session.start()
     receiver = threading.Thread(target=relay.receive, name="relay-in", daemon=True)
@@ -262,6 +422,7 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
     """The zygote: load and warm once, then fork a game process per request."""
     from clp.model_io import load_model_set
 
+    set_process_name(ZYGOTE_NAME)
     logging.basicConfig(level=logging.WARNING)
     model_set = load_model_set(models_dir)
     objects = {k: np.asarray(v, dtype=float) for k, v in settings.objects.items()}
@@ -273,7 +434,7 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
     sys.setswitchinterval(0.001)
     gc.collect()
     gc.freeze()
-    conn.send(("warm", os.getpid()))
+    conn.send(Warm(os.getpid()))
     children: set[int] = set()
     try:
         while True:
@@ -282,14 +443,15 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
                     message = conn.recv()
                 except EOFError:
                     return
-                if message[0] == "open":
-                    _, request, spec = message
+                if isinstance(message, Open):
+                    spec = message.spec
                     fd = recv_handle(conn)
                     pid = os.fork()
                     if pid == 0:  # the game process
                         status = 0
                         try:
                             conn.close()
+                            set_process_name(GAME_NAME)
                             signal.signal(signal.SIGTERM, signal.SIG_DFL)
                             _game_main(Connection(fd), spec, model_set, factory, settings)
                         except BaseException:
@@ -299,13 +461,13 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
                             os._exit(status)
                     os.close(fd)
                     children.add(pid)
-                    conn.send(("opened", request, pid))
+                    conn.send(Opened(message.request, pid))
             while children:
                 pid, status = os.waitpid(-1, os.WNOHANG)
                 if pid == 0:
                     break
                 children.discard(pid)
-                conn.send(("exited", pid, status))
+                conn.send(Exited(pid, status))
     except (EOFError, OSError, BrokenPipeError):
         return
     finally:
@@ -384,16 +546,16 @@ class GameHost:
         try:
             while True:
                 message = conn.recv()
-                if message[0] == "warm":
-                    self.zygote_pid = message[1]
+                if isinstance(message, Warm):
+                    self.zygote_pid = message.pid
                     self._ready.set()
-                elif message[0] == "opened":
-                    waiter = self._pending.pop(message[1], None)
+                elif isinstance(message, Opened):
+                    waiter = self._pending.pop(message.request, None)
                     if waiter is not None:
-                        waiter[1].append(message[2])
+                        waiter[1].append(message.pid)
                         waiter[0].set()
-                elif message[0] == "exited":
-                    _, pid, status = message
+                elif isinstance(message, Exited):
+                    pid, status = message.pid, message.status
                     self._exits[pid] = status
                     if len(self._exits) > 1000:
                         self._exits.pop(next(iter(self._exits)))
@@ -432,7 +594,7 @@ class GameHost:
                 conn, process = self._conn, self._process
                 if conn is None or process is None or process.pid is None:
                     raise RuntimeError("the game processes' zygote is not running")
-                conn.send(("open", request, spec))
+                conn.send(Open(request, spec))
                 send_handle(conn, theirs.fileno(), process.pid)
         except (OSError, RuntimeError) as exc:
             self._pending.pop(request, None)
@@ -484,11 +646,11 @@ class _DragHandle:
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f"position must be 3 finite numbers, got {position!r}")
         self._position = p.copy()
-        self._session.send(("move", p))
+        self._session.send(Move(p))
 
     def set_visible(self, visible: bool) -> None:
         """Hide the marker (occlusion by hand) or show it."""
-        self._session.send(("visible", bool(visible)))
+        self._session.send(Visible(bool(visible)))
 
     @property
     def position(self) -> Array:
@@ -539,10 +701,11 @@ class ProcessSession:
             conn.close()
             raise RuntimeError("the game process did not start within 30 s")
         message = conn.recv()
-        if message[0] != "ready":
+        if not isinstance(message, GameReady):
             conn.close()
-            raise RuntimeError(f"the game process could not start the game: {message[1]}")
-        self.table = message[1]
+            detail = message.message if isinstance(message, GameFailed) else repr(message)
+            raise RuntimeError(f"the game process could not start the game: {detail}")
+        self.table = message.table
         self._conn, self.pid = conn, pid
         self._sent_inputs = self._handled_inputs = 0
         self._snapshot = None
@@ -565,7 +728,7 @@ class ProcessSession:
         self._stop.set()
         if first:
             with contextlib.suppress(OSError, ValueError):
-                self.send(("stop", self.closed_reason))
+                self.send(Stop(self.closed_reason))
         if threading.current_thread() is not getattr(self, "_reader", None):
             self._reader_done.wait(timeout)
         conn = self._conn
@@ -594,7 +757,7 @@ class ProcessSession:
 
     # ---- the relay ---------------------------------------------------------------
 
-    def send(self, message: tuple[Any, ...]) -> None:
+    def send(self, message: Command | InfoRequest) -> None:
         """Send a command to the game process (dropped while it is being replaced)."""
         conn = self._conn
         if conn is None:
@@ -605,7 +768,7 @@ class ProcessSession:
             except (OSError, ValueError):
                 pass  # the reader notices the process is gone and replaces it
 
-    def _command(self, message: tuple[Any, ...]) -> None:
+    def _command(self, message: Command) -> None:
         if self.closed:
             raise SessionClosed(f"session {self.id} is closed ({self.closed_reason})")
         self.touch()
@@ -640,23 +803,21 @@ class ProcessSession:
         finally:
             self._reader_done.set()
 
-    def _on_message(self, message: tuple[Any, ...]) -> None:
-        kind = message[0]
-        if kind == "update":
-            _, events, snapshot, actor, handled = message
-            if snapshot is not None:
-                self._snapshot = snapshot
-            self._actor_kind = actor
-            self._handled_inputs = handled
-            self._emit(events)
-        elif kind == "reply":
-            waiter = self._replies.pop(message[1], None)
+    def _on_message(self, message: Update | InfoReply | GameClosed) -> None:
+        if isinstance(message, Update):
+            if message.snapshot is not None:
+                self._snapshot = message.snapshot
+            self._actor_kind = message.actor
+            self._handled_inputs = message.handled
+            self._emit(message.events)
+        elif isinstance(message, InfoReply):
+            waiter = self._replies.pop(message.request, None)
             if waiter is not None:
-                waiter[1].append(message[2])
+                waiter[1].append(message.info)
                 waiter[0].set()
-        elif kind == "closed":
+        elif isinstance(message, GameClosed):
             if self.closed_reason is None:
-                self.closed_reason = message[1]
+                self.closed_reason = message.reason
             self._stop.set()  # the manager's reaper closes it, with this reason
 
     def _kill(self) -> None:
@@ -741,27 +902,27 @@ class ProcessSession:
     def play(self, recording: Recording, condition: Condition = Condition()) -> None:
         """Replay a recording, from the game's next tick."""
         self._actor_kind = "replay"
-        self._command(("play", recording, condition))
+        self._command(Play(recording, condition))
 
     def drag(self, position: Array) -> _DragHandle:
         """Switch to a dragged marker at ``position``; move it with ``.move``."""
         handle = _DragHandle(self, position)
         self._actor_kind = "drag"
-        self._command(("drag", np.asarray(position, dtype=float)))
+        self._command(Drag(np.asarray(position, dtype=float)))
         return handle
 
     def stop_actor(self) -> None:
         """Nobody plays: the current cycle ends and the robot returns."""
-        self._command(("stop_actor",))
+        self._command(StopActor())
 
     def set_threshold(self, threshold: float) -> None:
         """Change Υ (from the next cycle; a replacement game starts with it too)."""
-        self._command(("threshold", threshold))
+        self._command(SetThreshold(threshold))
         self.spec = dataclasses.replace(self.spec, threshold=threshold)
 
     def reset_score(self) -> None:
         """Start counting again."""
-        self._command(("reset_score",))
+        self._command(ResetScore())
 
     def put_nowait(self, item: SessionInput) -> bool:
         """Relay a streamed message; False while ``MAX_IN_FLIGHT`` are unhandled."""
@@ -769,7 +930,7 @@ class ProcessSession:
             return False
         self._sent_inputs += 1
         self.touch()
-        self.send(("input", [item]))
+        self.send(Inputs([item]))
         return True
 
     def info(self, loop_since: int | None = None, timeout: float = 5.0) -> dict[str, Any]:
@@ -777,7 +938,7 @@ class ProcessSession:
         request = next(self._requests)
         waiter: tuple[threading.Event, list[Any]] = (threading.Event(), [])
         self._replies[request] = waiter
-        self.send(("info", request, loop_since))
+        self.send(InfoRequest(request, loop_since))
         if not waiter[0].wait(timeout) or not waiter[1]:
             self._replies.pop(request, None)
             if self.closed:

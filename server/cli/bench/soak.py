@@ -65,9 +65,18 @@ from server.cli.bench.server import (
     stop_server,
     viser_payload,
 )
+from server.game.process import GAME_NAME
 
 #: Metrics sampled from /proc and /api/health, in report order.
-METRICS = ("rss_mb", "children_rss_mb", "threads", "fds", "children", "sessions")
+METRICS = (
+    "rss_mb",
+    "children_rss_mb",
+    "threads",
+    "fds",
+    "children",
+    "game_processes",
+    "sessions",
+)
 #: RSS growth between the windows below either of these is not growth.
 RSS_GROWTH_RATIO = 1.05
 RSS_GROWTH_MB = 20.0
@@ -136,11 +145,16 @@ def thread_names(pid: int) -> dict[str, int]:
 
 def process_sample(pid: int) -> dict[str, Any]:
     """RSS (MB), threads, open descriptors and CPU seconds of ``pid``, and the RSS,
-    number and CPU seconds of its descendant processes."""
+    number and CPU seconds of its descendant processes; game processes (one per open
+    game, ``server.game.process.GAME_NAME``) are counted apart, as ``game_processes``."""
     children_rss = children_cpu = 0.0
-    children = 0
+    children = games = 0
     for child in descendants(pid):
         try:
+            if Path(f"/proc/{child}/comm").read_text().strip() == GAME_NAME:
+                games += 1
+                children_cpu += proc_stat(child)[1]
+                continue
             children_rss += _status_kb(child, "VmRSS") / 1024
             children_cpu += proc_stat(child)[1]
             children += 1
@@ -152,6 +166,7 @@ def process_sample(pid: int) -> dict[str, Any]:
         "threads": len(os.listdir(f"/proc/{pid}/task")),
         "fds": len(os.listdir(f"/proc/{pid}/fd")),
         "children": children,
+        "game_processes": games,
         "cpu_s": round(proc_stat(pid)[1], 2),
         "children_cpu_s": round(children_cpu, 2),
         "thread_names": thread_names(pid),
@@ -228,6 +243,8 @@ def verdict(metrics: dict[str, Any], sessions_left: int) -> tuple[bool, list[str
                 )
     if sessions_left:
         grew.append(f"{sessions_left} sessions left open")
+    if metrics["game_processes"]["final"]:
+        grew.append(f"{metrics['game_processes']['final']:g} game processes left after the games")
     return not grew, grew
 
 
@@ -644,11 +661,15 @@ def _print_report(out: dict[str, Any]) -> None:
         f"load average {out['load_average']['start'][0]:.2f} → "
         f"{out['load_average']['end'][0]:.2f})"
     )
-    print("   t s  RSS MB  workers MB  threads  fds  procs  sessions  server cores  client cores")
+    print(
+        "   t s  RSS MB  workers MB  threads  fds  procs  games  sessions  server cores"
+        "  client cores"
+    )
     for s in [*out["samples"], out["final"]]:
         print(
             f"{s['t_s']:6.0f}  {s['rss_mb']:6.1f}  {s['children_rss_mb']:10.1f}  "
-            f"{s['threads']:7d}  {s['fds']:3d}  {s['children']:5d}  {s['sessions']:8d}  "
+            f"{s['threads']:7d}  {s['fds']:3d}  {s['children']:5d}  {s['game_processes']:5d}  "
+            f"{s['sessions']:8d}  "
             f"{s.get('server_cores', float('nan')):12.2f}  "
             f"{s.get('client_cores', float('nan')):12.2f}"
         )

@@ -34,6 +34,7 @@ def _samples(rss: list[float], threads: list[int], step_s: float = 10.0) -> list
             "threads": n,
             "fds": 30,
             "children": 3,
+            "game_processes": 2,
             "sessions": 2,
         }
         for k, (r, n) in enumerate(zip(rss, threads, strict=True))
@@ -47,7 +48,7 @@ def test_slope_is_per_minute():
 
 def test_flat_metrics_are_no_growth_and_a_leak_is_growth():
     flat = _samples([500 + (k % 3) for k in range(30)], [16 + k % 2 for k in range(30)])
-    final = {**flat[-1], "sessions": 0, "threads": 15}
+    final = {**flat[-1], "sessions": 0, "threads": 15, "game_processes": 0}
     metrics = analyse(flat, final, warmup_s=60, window_s=60)
     assert set(METRICS) <= set(metrics)
     assert metrics["windows_s"] == {"first": [60, 120], "last": [230, 290]}
@@ -69,9 +70,15 @@ def test_flat_metrics_are_no_growth_and_a_leak_is_growth():
 
 def test_small_rss_growth_below_20_mb_is_not_growth():
     samples = _samples([100 + k for k in range(30)], [16] * 30)  # +30 % but +17 MB
-    metrics = analyse(samples, samples[-1], warmup_s=60, window_s=60)
+    final = {**samples[-1], "game_processes": 0}
+    metrics = analyse(samples, final, warmup_s=60, window_s=60)
     assert metrics["rss_mb"]["ratio"] > 1.05 and metrics["rss_mb"]["diff"] < 20
     assert verdict(metrics, sessions_left=0)[0]
+    left = analyse(samples, {**final, "game_processes": 1}, warmup_s=60, window_s=60)
+    assert verdict(left, sessions_left=0) == (
+        False,
+        ["1 game processes left after the games"],
+    )
 
 
 def test_only_a_full_server_is_a_normal_refusal():
@@ -89,7 +96,7 @@ def test_only_a_full_server_is_a_normal_refusal():
 def test_process_sample_reads_this_process():
     s = process_sample(os.getpid())
     assert s["rss_mb"] > 10 and s["threads"] >= 1 and s["fds"] >= 3
-    assert s["children"] == len(descendants(os.getpid()))
+    assert s["children"] + s["game_processes"] == len(descendants(os.getpid()))
     assert sum(s["thread_names"].values()) == s["threads"]
 
 
@@ -119,7 +126,10 @@ def test_a_short_soak_churns_every_client_and_stops_its_server(tmp_path, model_s
     assert max(s["sessions"] for s in out["samples"]) >= 1
     final = out["final"]
     assert out["sessions_left"] == 0 == final["sessions"]
-    assert final["children"] == out["samples"][0]["children"] >= 2  # the recognition workers
+    # The recognition workers and the game zygote; each game had a process of its own.
+    assert final["children"] == out["samples"][0]["children"] >= 3
+    assert max(s["game_processes"] for s in out["samples"]) >= 1
+    assert final["game_processes"] == 0
     assert final["rss_mb"] > 50 and final["threads"] > 5
     for metric in METRICS:
         fields = {"first", "last", "ratio", "diff", "slope_per_min", "final"}
