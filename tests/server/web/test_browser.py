@@ -82,7 +82,7 @@ def test_replay_is_recognized_and_icub_blinks(model_set, recognized_right):
                 ".map(e => [e.dataset.label, parseFloat(e.dataset.signal)])"
             )
             assert [b[0] for b in bars] == list(
-                live.app.state.clp.sessions.sessions()[0].game.labels
+                live.app.state.clp.sessions.sessions()[0].table.labels
             )
             assert max(bars, key=lambda b: b[1])[0] == rec.label
             browser.screenshot(REPO / "artifacts" / "browser-replay-after.png")

@@ -138,7 +138,10 @@ def wait_until(condition, timeout: float = 60.0) -> None:
 def test_a_round_as_the_player_sees_it(model_set, recognized_right):
     """Screenshots before, at the decision (the blink), during the counter action, after."""
     rec = recognized_right
-    settings = Settings(port=0, viser_port=0, max_sessions=2, recognize_workers=0)
+    # Games as threads of the server: Freeze holds the game object between two ticks.
+    settings = Settings(
+        port=0, viser_port=0, max_sessions=2, recognize_workers=0, game_processes=False
+    )
     with LiveServer(settings, model_set) as live:
         browser = Browser(WIDTH, HEIGHT)
         try:

@@ -221,7 +221,8 @@ def test_a_websocket_message_over_the_limit_closes_the_connection(model_set):
     with LiveServer(settings, model_set) as live:
         import httpx
 
-        sid = httpx.post(f"{live.url}api/sessions", json={}).json()["id"]
+        # The first game waits for the game processes' zygote to warm up.
+        sid = httpx.post(f"{live.url}api/sessions", json={}, timeout=120).json()["id"]
         url = f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws"
         with connect(url) as ws:
             ws.send(json.dumps({"type": "samples", "t": [0.1] * 2000, "wrist": [None] * 2000}))

@@ -68,14 +68,14 @@ def test_the_log_of_a_served_game_holds_no_session_id(model_set, tmp_path):
                 pass
             assert server.poll() is None and time.monotonic() < deadline, "clp serve did not start"
             time.sleep(0.3)
-        sid = httpx.post(f"{base}/api/sessions", json={}).json()["id"]
+        sid = httpx.post(f"{base}/api/sessions", json={}, timeout=120).json()["id"]
         assert httpx.get(f"{base}/api/sessions/{sid}").status_code == 200
         with connect(f"ws://127.0.0.1:{port}/api/sessions/{sid}/ws") as ws:
             ws.send(json.dumps({"t": 0.0, "wrist": [0.4, 0.15, 0.2]}))
             ws.send(json.dumps({"type": "end", "realtime": False}))
             while json.loads(ws.recv(timeout=30))["type"] != "ready":
                 pass
-        other = httpx.post(f"{base}/api/sessions", json={}).json()["id"]
+        other = httpx.post(f"{base}/api/sessions", json={}, timeout=120).json()["id"]
         assert httpx.delete(f"{base}/api/sessions/{other}").status_code == 204
         assert httpx.get(f"{base}/api/sessions/{other}").status_code == 404
     finally:

@@ -108,7 +108,7 @@ def test_refusals_are_close_codes_after_the_handshake(live):
         with pytest.raises(ConnectionClosed) as closed:
             ws.recv(timeout=10)
     assert closed.value.rcvd is not None and closed.value.rcvd.code == 4404
-    sid = httpx.post(f"{live.url}api/sessions", json={}).json()["id"]
+    sid = httpx.post(f"{live.url}api/sessions", json={}, timeout=120).json()["id"]
     with connect(f"{base}/{sid}/ws"):
         with connect(f"{base}/{sid}/ws") as second:
             with pytest.raises(ConnectionClosed) as closed:
@@ -120,7 +120,7 @@ def test_refusals_are_close_codes_after_the_handshake(live):
 
 
 def test_a_client_that_never_reads_is_disconnected_and_its_session_closed(live):
-    sid = httpx.post(f"{live.url}api/sessions", json={}).json()["id"]
+    sid = httpx.post(f"{live.url}api/sessions", json={}, timeout=120).json()["id"]
     sock = socket.create_connection(("127.0.0.1", live.settings.port))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     with connect(f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws", sock=sock) as ws:
