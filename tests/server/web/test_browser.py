@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -86,6 +88,22 @@ def test_replay_is_recognized_and_icub_blinks(model_set, recognized_right):
             )
             assert max(bars, key=lambda b: b[1])[0] == rec.label
             browser.screenshot(REPO / "artifacts" / "browser-replay-after.png")
+
+            # Its game's process dies: the page says so, and plays on with a fresh game.
+            (game,) = live.app.state.clp.sessions.sessions()
+            old_pid = game.pid
+            os.kill(old_pid, signal.SIGKILL)
+            browser.wait_for(f"{STATUS}.textContent.includes('process stopped')", 10)
+            assert "killed by signal 9" in browser.evaluate(f"{STATUS}.textContent")
+            assert game.pid != old_pid and not game.closed
+            assert browser.wait_for(f"{STATUS}.dataset.session") == session
+            browser.wait_for(f"!{STATUS}.dataset.decision", 10)  # the new game's state
+            _choose(browser, option)
+            browser.evaluate(
+                f"[...{SCENE}.querySelectorAll('button')]"
+                ".find(b => b.textContent.trim() === 'Play').click()"
+            )
+            assert browser.wait_for(f"{STATUS}.dataset.decision", 60) == rec.label
         finally:
             browser.close()
         # The browser is gone: its game is cleaned up.
