@@ -61,6 +61,10 @@ class Settings:
     thread of the server process (``clp bench server --single-process`` compares)."""
     game_stuck_s: float = 2.0
     """A game process that sends nothing for this long is killed and replaced."""
+    game_realtime_priority: int = 10
+    """Game processes run under real-time round-robin scheduling (``SCHED_RR``) at this
+    priority where allowed (root or ``CAP_SYS_NICE``), so that their 100-Hz loops run as
+    soon as they wake on busy CPUs; elsewhere, and with 0, at normal priority."""
     scene: bool = True
     """Start the viser 3-D scene (off in REST-only tests)."""
     viser_host: str = "127.0.0.1"
@@ -135,6 +139,10 @@ class Settings:
             raise ValueError(f"max_sessions must be >= 1, got {self.max_sessions}")
         if not self.idle_timeout_s > 0:
             raise ValueError(f"idle_timeout_s must be > 0, got {self.idle_timeout_s}")
+        if not 0 <= self.game_realtime_priority <= 99:
+            raise ValueError(
+                f"game_realtime_priority must be in [0, 99], got {self.game_realtime_priority}"
+            )
         if not self.game_stuck_s > 0:
             raise ValueError(f"game_stuck_s must be > 0, got {self.game_stuck_s}")
         if not self.tick_hz > 0:

@@ -197,6 +197,8 @@ class GameReady:
     """The game is built and its loop about to start."""
 
     table: TableInfo
+    scheduling: str
+    """How the process is scheduled: ``SCHED_RR 10``, or normal priority and why."""
 
 
 @dataclass(frozen=True)
@@ -266,6 +268,21 @@ class Exited:
 #: What ``ps``, ``top`` and ``/proc/<pid>/comm`` call the zygote and the game processes.
 ZYGOTE_NAME = "clp-zygote"
 GAME_NAME = "clp-game"
+
+
+def set_realtime(priority: int) -> str:
+    """Put this process under round-robin real-time scheduling (``SCHED_RR``) at
+    ``priority`` (1–99), so that on busy CPUs its 100-Hz loop runs as soon as it wakes;
+    what it got: ``"SCHED_RR <priority>"``, or why not (it then keeps its normal priority).
+
+    Needs root or ``CAP_SYS_NICE``. The kernel keeps 5 % of every second for other
+    tasks (``sched_rt_runtime_us``), and a game sleeps most of each tick.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(priority))
+    except (OSError, AttributeError) as exc:
+        return f"normal priority ({exc})"
+    return f"SCHED_RR {priority}"
 
 
 def set_process_name(name: str) -> None:
@@ -388,6 +405,9 @@ def _game_main(
     settings: Settings,
 ) -> None:
     """A forked game process: build the game, run its session and the relay, exit."""
+    scheduling = "normal priority"
+    if settings.game_realtime_priority:  # before any thread: they inherit it
+        scheduling = set_realtime(settings.game_realtime_priority)
     objects = {k: np.asarray(v, dtype=float) for k, v in spec.objects.items()}
     try:
         robot = factory.make(objects)
@@ -396,7 +416,7 @@ def _game_main(
     except Exception as exc:
         conn.send(GameFailed(f"{type(exc).__name__}: {exc}"))
         return
-    conn.send(GameReady(session.table))
+    conn.send(GameReady(session.table, scheduling))
     relay = _Relay(conn, session, settings)
     session.start()
     receiver = threading.Thread(target=relay.receive, name="relay-in", daemon=True)
@@ -678,6 +698,7 @@ class ProcessSession:
         self.closed_reason: str | None = None
         self.restarts = 0
         self.pid: int | None = None
+        self.scheduling = ""
         self.table: TableInfo
         self._conn: Connection | None = None
         self._send_lock = threading.Lock()
@@ -706,6 +727,7 @@ class ProcessSession:
             detail = message.message if isinstance(message, GameFailed) else repr(message)
             raise RuntimeError(f"the game process could not start the game: {detail}")
         self.table = message.table
+        self.scheduling = message.scheduling
         self._conn, self.pid = conn, pid
         self._sent_inputs = self._handled_inputs = 0
         self._snapshot = None
@@ -949,6 +971,6 @@ class ProcessSession:
             id=self.id,
             created=self.created,
             idle_s=self.idle_s,
-            process={"pid": self.pid, "restarts": self.restarts},
+            process={"pid": self.pid, "restarts": self.restarts, "scheduling": self.scheduling},
         )
         return info

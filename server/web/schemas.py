@@ -375,6 +375,9 @@ class ProcessOut(BaseModel):
     restarts: int = Field(
         description="Times the game's process stopped and was replaced by a fresh game."
     )
+    scheduling: str = Field(
+        description="How it is scheduled: `SCHED_RR 10` (real time), or normal priority and why."
+    )
 
 
 class SessionOut(BaseModel):

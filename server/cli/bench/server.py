@@ -47,7 +47,7 @@ import uvloop
 
 from clp.learning import ModelSet
 from server.cli.bench import add_data_arguments
-from server.settings import REPO
+from server.settings import REPO, Settings
 from server.web.live import free_port
 
 
@@ -522,7 +522,9 @@ def run(args: argparse.Namespace) -> int:
 
     if not model_set_exists(args.models):
         train_with_progress(args.dataset, args.models)
-    server, url = start_server(args.models, args.dataset)
+    # Room for --games browser games, whatever the default session limit.
+    room = {"CLP_MAX_SESSIONS": str(max(args.games, Settings().max_sessions))}
+    server, url = start_server(args.models, args.dataset, env=room)
     out: dict[str, Any] = {"cpus": os.cpu_count()}
     try:
         if not args.skip_rest:
@@ -564,7 +566,8 @@ def run(args: argparse.Namespace) -> int:
         stop_server(server)
     if args.single_process and not args.skip_loop:
         # The same run with every game a thread of the server process, for comparison.
-        server, url = start_server(args.models, args.dataset, env={"CLP_GAME_PROCESSES": "0"})
+        threads = {**room, "CLP_GAME_PROCESSES": "0"}
+        server, url = start_server(args.models, args.dataset, env=threads)
         try:
             out["game_loop_single_process"] = _loop_run(
                 url, args.dataset, args.seconds, args.games, clients, bodies, args.loop_interval

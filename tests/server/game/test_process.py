@@ -59,7 +59,10 @@ def test_a_game_runs_in_its_own_process_and_plays_a_replay(client, recognized_ri
     cycle = next(e for e in events if e.type == "cycle")
     assert cycle.decision == recognized_right.label and cycle.blinked
     info = client.get(f"/api/sessions/{a.id}").json()
-    assert info["process"] == {"pid": a.pid, "restarts": 0}
+    assert info["process"] == {"pid": a.pid, "restarts": 0, "scheduling": a.scheduling}
+    if os.geteuid() == 0:  # allowed real-time scheduling
+        assert a.scheduling == "SCHED_RR 10"
+        assert os.sched_getscheduler(a.pid) == os.SCHED_RR
     assert info["score"]["right"] == 1 and info["ticks"] > 100
     snap = a.snapshot()
     assert snap is not None and snap.labels == a.table.labels
@@ -97,7 +100,8 @@ def test_a_killed_game_is_replaced_and_the_others_play_on(client, recognized_rig
     _wait_for(lambda: _types(other_events).count("cycle") == 2, "the other game's second round")
     assert not {"error", "restarted", "closed"} & set(_types(other_events))
     info = client.get(f"/api/sessions/{other.id}").json()
-    assert info["score"]["right"] == 2 and info["process"] == {"pid": other_pid, "restarts": 0}
+    assert info["score"]["right"] == 2
+    assert info["process"]["pid"] == other_pid and info["process"]["restarts"] == 0
 
 
 def test_a_stuck_game_is_killed_and_replaced(client):
