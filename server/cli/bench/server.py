@@ -395,6 +395,7 @@ def _loop_run(
     dataset_ = read_dataset(dataset)
     recs = [r.name for r in dataset_.test()]
     before = {sid: http.get(f"/api/sessions/{sid}").json() for sid in ids}
+    messages0 = [c["messages"] for c in counts]
     rest: dict[str, Any] = {}
     loader = None
     if rest_clients > 0 and bodies:
@@ -423,6 +424,9 @@ def _loop_run(
     for viewer in viewers:
         viewer.join(5)
     per_game = [_game_figures(before[sid], after[sid]) for sid in ids]
+    for game, c, m0 in zip(per_game, counts, messages0, strict=True):
+        # scene messages its viewer got a second (the pusher sends one per changed state)
+        game["scene_messages_per_s"] = round((c["messages"] - m0) / seconds, 1)
     out: dict[str, Any] = {
         "games": games,
         "seconds": seconds,
@@ -435,6 +439,7 @@ def _loop_run(
         "tick_ms_p99": max(g["tick_ms_p99"] for g in per_game),
         "tick_ms_max": max(g["tick_ms_max"] for g in per_game),
         "cycles": sum(g["cycles"] for g in per_game),
+        "scene_messages_per_s_min": min(g["scene_messages_per_s"] for g in per_game),
         "viewer_messages": sum(c["messages"] for c in counts),
         "viewer_mbytes": round(sum(c["bytes"] for c in counts) / 1e6, 2),
         "per_game": per_game,
@@ -622,6 +627,7 @@ def run(args: argparse.Namespace) -> int:
             f"late (target ≤ 1 %), tick p99 {g['tick_ms_p99']:.2f} ms (≤ 5), max "
             f"{g['tick_ms_max']:.1f} ms (≤ 20), median p50 {g['tick_ms_p50']:.2f} ms; "
             f"{g['late_ticks']} late of {g['ticks']} ticks in all; viewers got "
-            f"{g['viewer_messages']} messages ({g['viewer_mbytes']} MB)"
+            f"{g['viewer_messages']} messages ({g['viewer_mbytes']} MB), the slowest "
+            f"{g['scene_messages_per_s_min']:g} a second"
         )
     return 0
