@@ -50,8 +50,10 @@ class Settings:
     from ``objects``: the workspace in which the robot reaches both objects."""
     threshold: float = 4.0
     """Default Υ of the game and of ``POST /api/recognize``."""
-    max_sessions: int = 4
-    """Games that may run at once (each has its own simulation and 100-Hz thread)."""
+    max_sessions: int = 6
+    """Games that may run at once (each has its own simulation and 100-Hz loop). Measured on
+    a 2-core machine with 20 REST clients recognizing back to back: 6 games kept every loop
+    on time (no late tick) and every viewer above half of ``scene_hz`` (BENCHMARKS.md)."""
     idle_timeout_s: float = 600.0
     """A session without any activity for this long is closed."""
     tick_hz: float = 100.0
