@@ -55,6 +55,21 @@ def moved_links(
     return np.logical_not(still)
 
 
+def wrist_trace(observed: Array, max_points: int = 150) -> Array:
+    """The observed wrist path as drawn: without repeated points (a still hand, or a
+    dragged marker at rest, adds the same point at every tick), at most about
+    ``max_points`` of them; shape (m, 3).
+
+    Drawing only what changed keeps a page that renders in software from redrawing
+    the scene at every frame while nothing moves.
+    """
+    if len(observed) < 2:
+        return observed
+    moved = np.any(np.abs(np.diff(observed, axis=0)) > 1e-6, axis=1)
+    distinct = observed[np.concatenate([[True], moved])]
+    return distinct[:: max(1, len(distinct) // max_points)]
+
+
 #: The blink is drawn closed at least this long (s): MuJoCo's lids close for ~0.15 s,
 #: shorter than a frame of a slow (software-rendered) browser.
 BLINK_SHOWN_S = 0.5
@@ -294,10 +309,10 @@ class SceneNodes:
         self.marker.visible = snap.wrist is not None
         if snap.wrist is not None:
             self.marker.position = snap.wrist
-        path = snap.observed[:: max(1, len(snap.observed) // 150)]
-        key = (len(snap.observed), snap.t if len(path) < 2 else float(path[-1, 0]))
+        path = wrist_trace(snap.observed)
+        key = (path.tobytes(),)
         if key == self._last_path:
-            return
+            return  # (a still hand adds a sample a tick, not a point to draw)
         self._last_path = key
         if len(path) >= 2:
             self.path.points = np.stack([path[:-1], path[1:]], axis=1).astype(np.float32)

@@ -165,3 +165,18 @@ def test_the_blink_is_held_in_the_heads_frame():
         np.testing.assert_allclose(back[1], child[1], atol=1e-12)
     identity = np.array([1.0, 0.0, 0.0, 0.0])
     np.testing.assert_allclose(quat_multiply(identity, q1), q1)
+
+
+def test_the_wrist_trace_draws_a_still_hand_once():
+    from server.viewer.nodes import wrist_trace
+
+    reach = np.linspace([0.45, -0.15, 0.0], [0.02, -0.22, 0.0], 50)
+    still = np.repeat(reach[-1:], 80, axis=0)  # the hand rests: a sample a tick, one point
+    before = np.repeat(reach[:1], 30, axis=0)
+    trace = wrist_trace(np.concatenate([before, reach, still]))
+    np.testing.assert_array_equal(trace, reach)
+    # the same drawing however long the hand stays still
+    longer = wrist_trace(np.concatenate([before, reach, still, still]))
+    assert trace.tobytes() == longer.tobytes()
+    assert len(wrist_trace(np.linspace([0, 0, 0], [1, 1, 1], 1000), max_points=150)) <= 200
+    assert len(wrist_trace(np.zeros((1, 3)))) == 1 and len(wrist_trace(np.zeros((0, 3)))) == 0
