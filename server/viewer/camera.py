@@ -49,6 +49,47 @@ PRESETS: dict[str, CameraPose] = {
 #: How long the view cuts to iCub's face at a decision (s): the blink takes ~0.3 s.
 FACE_CUT_S = 0.8
 
+#: Width / height of the canvas the presets were framed for: 1280×720 with the panel
+#: docked on the right leaves an 892×720 canvas.
+FRAMED_ASPECT = 1.2
+#: On an upright canvas (a phone's), where the framed point is put: this share of the
+#: height from the top. Viser's panel is then a sheet over the lower part (up to 60 %).
+PORTRAIT_TARGET_FROM_TOP = 0.2
+
+
+def fit_to_aspect(pose: CameraPose, aspect: float) -> CameraPose:
+    """``pose`` for a canvas of width / height ``aspect``.
+
+    As it is on a canvas at least as wide as :data:`FRAMED_ASPECT`. On a narrower one,
+    moved back along its line of sight until what it framed across fits across again:
+    the field of view is vertical, so a narrow canvas sees less across at the same
+    distance, and ``FRAMED_ASPECT / aspect`` times the distance sees as much. On an
+    upright canvas (``aspect < 1``) also lowered, camera and target together, until the
+    framed point shows :data:`PORTRAIT_TARGET_FROM_TOP` of the height from the top,
+    above the panel's sheet.
+    """
+    if not aspect > 0:
+        raise ValueError(f"aspect must be positive, got {aspect}")
+    if aspect >= FRAMED_ASPECT:
+        return pose
+    look_at = np.asarray(pose.look_at, dtype=float)
+    sight = look_at - np.asarray(pose.position, dtype=float)
+    sight *= FRAMED_ASPECT / aspect
+    position = look_at - sight
+    if aspect < 1.0:
+        forward = sight / np.linalg.norm(sight)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        if np.linalg.norm(right) > 1e-6:  # (looking straight down: no "up" to lower along)
+            up = np.cross(right / np.linalg.norm(right), forward)
+            ndc = 1.0 - 2.0 * PORTRAIT_TARGET_FROM_TOP
+            lower = ndc * np.linalg.norm(sight) * np.tan(np.radians(pose.fov_deg) / 2)
+            position, look_at = position - lower * up, look_at - lower * up
+    return CameraPose(
+        tuple(float(v) for v in position),  # type: ignore[arg-type]
+        tuple(float(v) for v in look_at),  # type: ignore[arg-type]
+        pose.fov_deg,
+    )
+
 
 Vector = Sequence[float] | NDArray[np.float64]
 

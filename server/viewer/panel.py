@@ -34,6 +34,10 @@ ACTION_COLOURS: dict[str, tuple[int, int, int]] = {
 #: Separates a recording's key from its label in the recording dropdown.
 OPTION_SEPARATOR = " · "
 
+#: Viser puts an HTML element edge to edge in the panel (its inputs and markdown have
+#: this margin): without it the bars' values were cut off at the panel's right edge.
+_INSET = "margin:0 0.625rem"
+
 
 def hypothesis_colour(label: str) -> tuple[int, int, int]:
     """Colour of a hypothesis ``A(OBJ)``: the action's hue, lighter for RO."""
@@ -120,7 +124,8 @@ def status_html(facts: ViewFacts, snap: GameSnapshot | None) -> str:
     lines.append(html.escape(facts.message))
     data = " ".join(f'data-{k}="{html.escape(str(v))}"' for k, v in attrs.items())
     body = "<br>".join(lines)
-    return f'<div id="clp-status" {data} style="font-size:0.85em;line-height:1.4">{body}</div>'
+    style = f"font-size:0.85em;line-height:1.4;{_INSET}"
+    return f'<div id="clp-status" {data} style="{style}">{body}</div>'
 
 
 def signals_html(labels: tuple[str, ...], snap: GameSnapshot | None) -> str:
@@ -140,7 +145,7 @@ def signals_html(labels: tuple[str, ...], snap: GameSnapshot | None) -> str:
             f'border-radius:3px"></div></div>'
             f'<span style="width:36px;text-align:right">{s:.2f}</span></div>'
         )
-    return '<div id="clp-signals">' + "".join(rows) + "</div>"
+    return f'<div id="clp-signals" style="{_INSET}">' + "".join(rows) + "</div>"
 
 
 def score_html(snap: GameSnapshot | None) -> str:
@@ -155,7 +160,7 @@ def score_html(snap: GameSnapshot | None) -> str:
     when = "—" if mean is None else f"{mean:.0f} %"
     return (
         f'<div id="clp-score" data-right="{right}" data-wrong="{wrong}" '
-        f'data-late="{late}" data-undecided="{undecided}" style="font-size:0.85em">'
+        f'data-late="{late}" data-undecided="{undecided}" style="font-size:0.85em;{_INSET}">'
         f"<b>Score</b>: {right} right · {wrong} wrong · {late} late · {undecided} undecided · "
         f"decided at {when} of the movement on average</div>"
     )
@@ -198,7 +203,7 @@ def summary_html(cycle: CycleResult | None) -> str:
     )
     return (
         f'<div id="clp-summary" {data} role="status" style="font-size:0.85em;'
-        f'border-left:4px solid {_VERDICT_COLOURS[v]};padding:2px 6px;margin:4px 0">'
+        f'border-left:4px solid {_VERDICT_COLOURS[v]};padding:2px 6px;margin:4px 0.625rem">'
         f"<b>Round {cycle.index}</b> ({html.escape(cycle.name)}): "
         f'<span style="color:{_VERDICT_COLOURS[v]};font-weight:bold">{v}</span><br>'
         f"truth <b>{html.escape(cycle.truth or 'unknown')}</b> · decision "
@@ -220,10 +225,11 @@ def history_html(history: tuple[CycleResult, ...]) -> str:
         )
     body = "".join(rows) or '<tr><td colspan="5">No rounds yet.</td></tr>'
     return (
+        f'<div style="{_INSET}">'
         '<table id="clp-history" style="font-size:0.8em;width:100%;border-collapse:collapse">'
         '<caption style="text-align:left"><b>Rounds</b></caption>'
         "<thead><tr><th>#</th><th>truth</th><th>decision</th><th>at</th><th>verdict</th>"
-        f"</tr></thead><tbody>{body}</tbody></table>"
+        f"</tr></thead><tbody>{body}</tbody></table></div>"
     )
 
 

@@ -35,7 +35,9 @@ from server.viewer.camera import (
     PRESETS,
     CameraPose,
     drag_target,
+    fit_to_aspect,
 )
+from server.viewer.keyboard import NUDGE_KEYS, NUDGE_STEP, NUDGES, MarkerGlide, nudge_button
 from server.viewer.nodes import MARKER_START, SceneNodes
 from server.viewer.panel import (
     ViewFacts,
@@ -55,6 +57,17 @@ from server.viewer.panel import (
 
 #: Least time between two redraws of the signal plot (s): its data is resent whole.
 PLOT_PERIOD_S = 0.1
+#: The bounds of the panel's number inputs (they are also enforced here: a typed
+#: number reaches the server before the input clamps it).
+SPEED_RANGE = (0.5, 2.0)
+OCCLUDED_RANGE = (0, 80)
+THRESHOLD_RANGE = (1.5, 10.0)
+
+
+def clamped(value: float, bounds: tuple[float, float]) -> float:
+    """``value`` within ``bounds``."""
+    return float(min(max(value, bounds[0]), bounds[1]))
+
 
 logger = logging.getLogger(__name__)
 
@@ -78,9 +91,10 @@ class ClientView:
         self._blinks = 0
         self._last_html: dict[str, str] = {}
         self._decision_shown_at: float | None = None
-        # The camera pose to go back to after the cut to iCub's face, and when (the
-        # robot's clock, so the cut lasts as long in the game however the page lags).
-        self._cut_back: tuple[float, CameraPose] | None = None
+        # When to go back after the cut to iCub's face (the robot's clock, so the cut
+        # lasts as long in the game however the page lags), to which pose, and whether
+        # to fit it to the canvas (a preset) or not (where the player had put it).
+        self._cut_back: tuple[float, CameraPose, bool] | None = None
         self._cut_pending = False
         self._message = "Choose an actor and press Play (or drag the marker)."
         self._closed = False
@@ -89,11 +103,18 @@ class ClientView:
         game = session.game
         self.labels = game.labels
         self.nodes = SceneNodes(client, game.robot.model, game.labels, game.objects, game.goals)
+        # The preset last applied (as framed, before fitting it to the canvas; None when
+        # the camera was put back where the player had it), and the canvas aspect it was
+        # fitted to with the camera position that gave (None before the first report).
+        self._preset: CameraPose | None = OVERVIEW
+        self._fitted: tuple[float, np.ndarray] | None = None
         self.apply_camera(OVERVIEW)
+        client.camera.on_update(self._on_camera_update)
         self._grab_offset = np.zeros(3)
         self._grab_camera = np.array(OVERVIEW.position)
         self.nodes.handle.on_drag("left")(self._on_drag)
         self.nodes.handle.on_drag("left", modifier="shift")(self._on_drag)
+        self._glide = MarkerGlide(np.asarray(MARKER_START), self._on_glide)
         self._build_gui()
         self._unsubscribe = session.subscribe(self._events.append)
 
@@ -138,12 +159,21 @@ class ClientView:
             options = self._recording_options()
             self.recording = gui.add_dropdown("Recording", options, initial_value=options[0])
             self.recording.on_update(lambda _: self._show_remove())
-            self.speed = gui.add_slider("Speed ×", min=0.5, max=2.0, step=0.1, initial_value=1.0)
+            # Number inputs, not sliders: viser's sliders have no accessible name, its
+            # number inputs are labelled and step with the arrow keys.
+            self.speed = gui.add_number(
+                "Speed ×", 1.0, min=SPEED_RANGE[0], max=SPEED_RANGE[1], step=0.1
+            )
             self.occlusion = gui.add_dropdown(
                 "Occlusion", ("none", "begin", "middle", "end"), initial_value="none"
             )
-            self.occluded = gui.add_slider(
-                "Occluded %", min=0, max=80, step=5, initial_value=20, disabled=True
+            self.occluded = gui.add_number(
+                "Occluded %",
+                20,
+                min=OCCLUDED_RANGE[0],
+                max=OCCLUDED_RANGE[1],
+                step=5,
+                disabled=True,
             )
             self.occlusion.on_update(
                 lambda _: setattr(self.occluded, "disabled", self.occlusion.value == "none")
@@ -158,6 +188,16 @@ class ClientView:
                 "Remove this upload", icon=viser.Icon.TRASH, color="red", visible=False
             )
             self.remove.on_click(lambda _: self._on_remove())
+            buttons = {nudge_button(d): d for d in NUDGES}
+            self.nudge = gui.add_button_group(
+                "Move the marker",
+                tuple(buttons),
+                visible=False,
+                hint=f"Each press moves it {100 * NUDGE_STEP:.0f} cm; the keys in "
+                "brackets work anywhere but in a text field.",
+            )
+            self.nudge.on_click(lambda _: self._on_nudge(buttons[str(self.nudge.value)]))
+            self.nudge_keys = [self._nudge_command(d) for d in NUDGES]
             self.marker_visible = gui.add_checkbox("Marker seen", initial_value=True, visible=False)
             self.marker_visible.on_update(lambda _: self._on_marker_visible())
             self.back = gui.add_button("Marker back to start", visible=False)
@@ -170,11 +210,18 @@ class ClientView:
             )
             self.camera_view.on_update(lambda _: self._on_camera_view())
             self.face_cut = gui.add_checkbox("Cut to iCub's face at the decision", True)
-        with gui.add_folder("Recognizer", expand_by_default=False):
-            self.threshold = gui.add_slider(
-                "Υ (threshold)", min=1.5, max=10.0, step=0.5, initial_value=game.threshold
+        # Open: a folder's header is not reachable with the keyboard in viser 1.1.
+        with gui.add_folder("Recognizer"):
+            self.threshold = gui.add_number(
+                "Υ (threshold)",
+                float(game.threshold),
+                min=THRESHOLD_RANGE[0],
+                max=THRESHOLD_RANGE[1],
+                step=0.5,
             )
-            self.threshold.on_update(lambda _: self.session.set_threshold(self.threshold.value))
+            self.threshold.on_update(
+                lambda _: self.session.set_threshold(clamped(self.threshold.value, THRESHOLD_RANGE))
+            )
             reset = gui.add_button("Reset the score")
             reset.on_click(lambda _: self.session.reset_score())
             gui.add_markdown(
@@ -182,6 +229,18 @@ class ClientView:
                 "state; it thins and fades as its recognition signal drops. A decision "
                 "is taken when the best signal exceeds Υ times the second best."
             )
+
+    def _nudge_command(self, direction: str) -> viser.CommandHandle:
+        """The key of a *Move the marker* button (also listed in viser's command palette,
+        Ctrl+K); enabled while the marker is dragged."""
+        command = self.client.gui.add_command(
+            f"Marker: {direction.lower()}",
+            description=f"move the dragged marker {100 * NUDGE_STEP:.0f} cm",
+            hotkey=NUDGE_KEYS[direction],  # type: ignore[arg-type]
+            disabled=True,
+        )
+        command.on_trigger(lambda _: self._on_nudge(direction))
+        return command
 
     def _recording_options(self) -> tuple[str, ...]:
         listed = self.catalogue.ordered()
@@ -201,8 +260,10 @@ class ClientView:
         try:
             self.mode.value = "Mocap replay"  # type: ignore[misc]
             recording = self._recording_for(self.recording.value)
-            fraction = self.occluded.value / 100 if self.occlusion.value != "none" else 0.0
-            condition = Condition(self.occlusion.value, fraction, float(self.speed.value))
+            occluded = clamped(self.occluded.value, OCCLUDED_RANGE)
+            fraction = occluded / 100 if self.occlusion.value != "none" else 0.0
+            speed = clamped(self.speed.value, SPEED_RANGE)
+            condition = Condition(self.occlusion.value, fraction, speed)
             self.session.play(recording, condition)
             self._message = f"Replaying {recording.name}."
         except (ValueError, KeyError, OSError) as exc:
@@ -265,12 +326,18 @@ class ClientView:
         self._show_remove()
         self.marker_visible.visible = dragging
         self.back.visible = dragging
+        self.nudge.visible = dragging
+        for command in self.nudge_keys:
+            command.disabled = not dragging
         self.nodes.handle.visible = dragging
         if dragging:
-            self._drag = self.session.drag(np.asarray(self.nodes.handle.position))
+            start = np.asarray(self.nodes.handle.position)
+            self._glide.reset(start)
+            self._drag = self.session.drag(start)
             self._message = (
                 "Drag the orange marker to an object's side: it follows the pointer on the "
-                "plane facing you (hold Shift: on the table's plane)."
+                "plane facing you (hold Shift: on the table's plane); or move it with "
+                "Move the marker."
             )
         else:
             self._drag = None
@@ -289,14 +356,30 @@ class ClientView:
         if target is None or self._drag is None:
             return
         handle.position = target
+        self._glide.reset(target)
         self._drag.move(target)
         self.session.touch()
+
+    def _on_nudge(self, direction: str) -> None:
+        if self._drag is None:
+            return
+        self._glide.nudge(direction)
+        self.session.touch()
+
+    def _on_glide(self, position: np.ndarray) -> None:
+        # the glide's thread, 100 times a second while the marker moves
+        drag = self._drag
+        if drag is None or self._closed:
+            return
+        self.nodes.handle.position = position
+        drag.move(position)
 
     def _on_marker_visible(self) -> None:
         if self._drag is not None:
             self._drag.set_visible(self.marker_visible.value)
 
     def _on_back(self) -> None:
+        self._glide.reset(np.asarray(MARKER_START))
         self.nodes.handle.position = MARKER_START
         drag = self._drag
         if drag is None:
@@ -317,13 +400,49 @@ class ClientView:
         self._cut_back = None  # the player's choice wins over a cut's way back
         self.apply_camera(PRESETS[str(self.camera_view.value)])
 
-    def apply_camera(self, pose: CameraPose) -> None:
-        """Move this client's camera to ``pose``."""
+    def _aspect(self) -> float | None:
+        try:
+            return float(self.client.camera.aspect)
+        except (AssertionError, ZeroDivisionError):  # not reported yet
+            return None
+
+    def apply_camera(self, pose: CameraPose, fit: bool = True) -> None:
+        """Move this client's camera to ``pose``: a preset, fitted to the client's canvas
+        (:func:`~server.viewer.camera.fit_to_aspect`), or with ``fit=False`` as it is."""
+        aspect = self._aspect() if fit else None
+        shown = pose if aspect is None else fit_to_aspect(pose, aspect)
         camera = self.client.camera
         with self.client.atomic():
-            camera.fov = float(np.radians(pose.fov_deg))
-            camera.position = pose.position
-            camera.look_at = pose.look_at
+            camera.fov = float(np.radians(shown.fov_deg))
+            camera.position = shown.position
+            camera.look_at = shown.look_at
+        self._preset = pose if fit else None
+        self._fitted = None if aspect is None else (aspect, np.array(shown.position))
+
+    def _camera_is_the_presets(self) -> bool:
+        """Whether the camera is still where :meth:`apply_camera` put a preset."""
+        if self._preset is None:
+            return False
+        if self._fitted is None:
+            return True
+        try:
+            position = np.asarray(self.client.camera.position)
+        except AssertionError:
+            return True
+        return bool(np.linalg.norm(position - self._fitted[1]) < 1e-3)
+
+    def _on_camera_update(self, camera: viser.CameraHandle) -> None:
+        """Fit the preset again when the canvas' shape changed (its first report, a phone
+        turned), unless the player has moved the camera since."""
+        aspect = self._aspect()
+        if aspect is None or self._closed or self._preset is None:
+            return
+        fitted = self._fitted
+        if fitted is not None and abs(aspect / fitted[0] - 1) < 0.1:
+            return
+        if fitted is not None and not self._camera_is_the_presets():
+            return
+        self.apply_camera(self._preset)
 
     def _current_camera(self) -> CameraPose:
         camera = self.client.camera
@@ -339,9 +458,12 @@ class ClientView:
     def _cut_to_face(self, robot_t: float) -> None:
         if not self.face_cut.value or self._cut_back is not None or self._drag is not None:
             return  # the camera never moves under the pointer of a player who drags
-        back = self._current_camera()
+        if self._preset is not None and self._camera_is_the_presets():
+            back, fit = self._preset, True
+        else:
+            back, fit = self._current_camera(), False
         self.apply_camera(FACE)
-        self._cut_back = (robot_t + FACE_CUT_S, back)
+        self._cut_back = (robot_t + FACE_CUT_S, back, fit)
 
     def _facts(self) -> ViewFacts:
         return ViewFacts(self.session.id, self.session.actor.kind, self._blinks, self._message)
@@ -361,9 +483,9 @@ class ClientView:
             self._cut_pending = False
             self._cut_to_face(snap.t)
         if self._cut_back is not None and snap.t >= self._cut_back[0]:
-            back = self._cut_back[1]
+            _, back, fit = self._cut_back
             self._cut_back = None
-            self.apply_camera(back)
+            self.apply_camera(back, fit)
         with self.client.atomic():
             self.nodes.update(snap)
         shown = dataclasses.replace(snap, blinking=self.nodes.blink_shown(snap))
@@ -409,6 +531,7 @@ class ClientView:
         if self._closed:
             return
         self._closed = True
+        self._glide.stop()
         self._unsubscribe()
         if not notify:
             return

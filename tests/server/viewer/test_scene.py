@@ -167,6 +167,64 @@ def test_the_blink_is_held_in_the_heads_frame():
     np.testing.assert_allclose(quat_multiply(identity, q1), q1)
 
 
+def _ndc(pose, aspect, point):
+    """Normalized device coordinates of ``point`` seen by ``pose`` on a canvas of
+    ``aspect`` (x right, y up, both within ±1 on the canvas)."""
+    position = np.asarray(pose.position)
+    forward = np.subtract(pose.look_at, position)
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    d = np.asarray(point) - position
+    tan = np.tan(np.radians(pose.fov_deg) / 2)
+    depth = d @ forward
+    return np.array([(d @ right) / (depth * tan * aspect), (d @ up) / (depth * tan)])
+
+
+def test_a_preset_fitted_to_a_narrow_canvas_frames_as_much_across():
+    import pytest
+
+    from server.viewer.camera import (
+        FRAMED_ASPECT,
+        PORTRAIT_TARGET_FROM_TOP,
+        PRESETS,
+        fit_to_aspect,
+    )
+
+    for pose in PRESETS.values():
+        assert fit_to_aspect(pose, FRAMED_ASPECT) == pose
+        assert fit_to_aspect(pose, 16 / 9) == pose
+        # narrower, still landscape: moved back along its line of sight
+        fitted = fit_to_aspect(pose, 0.9 * FRAMED_ASPECT)
+        assert fitted.look_at == pose.look_at and fitted.fov_deg == pose.fov_deg
+        sight, new_sight = (np.subtract(p.look_at, p.position) for p in (pose, fitted))
+        np.testing.assert_allclose(new_sight, sight / 0.9)
+        # a point at the framed canvas' right edge, at the target's depth, is at the
+        # narrow canvas' right edge too
+        edge = _ndc(pose, FRAMED_ASPECT, pose.look_at) + np.array([1.0, 0.0])
+        forward = sight / np.linalg.norm(sight)
+        right = np.cross(forward, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        half_width = np.linalg.norm(sight) * np.tan(np.radians(pose.fov_deg) / 2) * FRAMED_ASPECT
+        point = np.asarray(pose.look_at) + half_width * right
+        np.testing.assert_allclose(_ndc(pose, FRAMED_ASPECT, point), edge, atol=1e-9)
+        np.testing.assert_allclose(_ndc(fitted, 0.9 * FRAMED_ASPECT, point), edge, atol=1e-9)
+    # upright (a phone): the framed point shows 20 % of the height from the top
+    for name in ("Overview", "Actor's view", "Side view", "iCub's face"):
+        pose = PRESETS[name]
+        fitted = fit_to_aspect(pose, 420 / 860)
+        x, y = _ndc(fitted, 420 / 860, pose.look_at)
+        assert x == pytest.approx(0.0, abs=1e-9)
+        assert (1 - y) / 2 == pytest.approx(PORTRAIT_TARGET_FROM_TOP)
+        np.testing.assert_allclose(  # the same view direction, only further and lower
+            np.subtract(fitted.look_at, fitted.position),
+            np.subtract(pose.look_at, pose.position) * FRAMED_ASPECT / (420 / 860),
+        )
+    with pytest.raises(ValueError, match="aspect must be positive"):
+        fit_to_aspect(PRESETS["Overview"], 0.0)
+
+
 def test_the_wrist_trace_draws_a_still_hand_once():
     from server.viewer.nodes import wrist_trace
 
