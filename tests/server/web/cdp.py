@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import itertools
 import json
+import multiprocessing
 import shutil
 import subprocess
 import tempfile
@@ -21,6 +22,23 @@ from typing import Any
 from websockets.sync.client import connect
 
 CHROMIUM = "/usr/bin/chromium"
+
+#: DevTools' key descriptions: ``key`` → (``code``, Windows virtual key code, text typed).
+KEYS: dict[str, tuple[str, int, str]] = {
+    "Tab": ("Tab", 9, ""),
+    "Enter": ("Enter", 13, "\r"),
+    " ": ("Space", 32, " "),
+    "Escape": ("Escape", 27, ""),
+    "Backspace": ("Backspace", 8, ""),
+    "ArrowUp": ("ArrowUp", 38, ""),
+    "ArrowDown": ("ArrowDown", 40, ""),
+    "ArrowLeft": ("ArrowLeft", 37, ""),
+    "ArrowRight": ("ArrowRight", 39, ""),
+    "Home": ("Home", 36, ""),
+    "End": ("End", 35, ""),
+}
+SHIFT = 8  # DevTools' modifier bits
+CTRL = 2
 
 
 class Browser:
@@ -51,7 +69,8 @@ class Browser:
         )
         self.port = self._devtools_port()
         page = next(t for t in self._targets() if t["type"] == "page")
-        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=20)
+        self.page_url = page["webSocketDebuggerUrl"]
+        self.ws = connect(self.page_url, max_size=None, open_timeout=20)
         self._ids = itertools.count(1)
         self.call("Page.enable")
         self.call("Runtime.enable")
@@ -96,14 +115,15 @@ class Browser:
                     raise RuntimeError(f"{method}: {reply['error']}")
                 return reply.get("result", {})
 
-    def set_viewport(self, width: int, height: int) -> None:
-        """Make the page's viewport exactly ``width`` × ``height`` CSS pixels (screenshots)."""
+    def set_viewport(self, width: int, height: int, mobile: bool = False) -> None:
+        """Make the page's viewport exactly ``width`` × ``height`` CSS pixels (screenshots);
+        ``mobile``: as a phone's (the page's ``<meta name=viewport>`` counts)."""
         self.call(
             "Emulation.setDeviceMetricsOverride",
             width=width,
             height=height,
             deviceScaleFactor=1,
-            mobile=False,
+            mobile=mobile,
         )
 
     def send(self, method: str, **params: Any) -> None:
@@ -130,6 +150,85 @@ class Browser:
             self.call("Input.dispatchMouseEvent", **params)
         else:
             self.send("Input.dispatchMouseEvent", **params)
+
+    def pointer_path(
+        self, points: Any, hz: float, modifiers: int = 0, timeout: float = 60.0
+    ) -> list[float]:
+        """Move the pressed pointer through ``points`` (viewport pixels, shape (n, 2)),
+        one ``mouseMoved`` every 1/``hz`` seconds, as a hand moving a mouse does.
+
+        The moves are sent by a process of their own over a second DevTools connection
+        to the page, so that their timing does not depend on this process (a test's
+        server shares its interpreter). Returns when each move was sent (s after the
+        first).
+        """
+        context = multiprocessing.get_context("spawn")
+        parent, child = context.Pipe()
+        sender = context.Process(
+            target=_send_pointer_path,
+            args=(self.page_url, [tuple(map(float, p)) for p in points], hz, modifiers, child),
+            daemon=True,
+        )
+        sender.start()
+        try:
+            if not parent.poll(timeout):
+                raise TimeoutError("the pointer's moves were not sent in time")
+            sent: list[float] = parent.recv()
+        finally:
+            sender.join(10)
+            if sender.is_alive():
+                sender.kill()
+        return sent
+
+    def key(
+        self,
+        key: str,
+        modifiers: int = 0,
+        commands: list[str] | None = None,
+        repeat: int = 0,
+        wait: bool = True,
+    ) -> None:
+        """Press and release one key with ``Input.dispatchKeyEvent``, as a keyboard does:
+        ``key`` is a name of :data:`KEYS` or one printable character; ``commands`` are
+        the editing commands the key runs (``["selectAll"]`` for Ctrl+A); ``repeat``
+        auto-repeated key-downs are sent before the key-up (a key held down);
+        ``wait=False`` sends the events at once, as a keyboard does, without waiting
+        for the page to have handled them."""
+        if key in KEYS:
+            code, vk, text = KEYS[key]
+        elif len(key) == 1:
+            code = f"Key{key.upper()}" if key.isalpha() else f"Digit{key}" if key.isdigit() else ""
+            vk, text = ord(key.upper()), key
+        else:
+            raise ValueError(f"unknown key {key!r}")
+        down: dict[str, Any] = dict(
+            type="keyDown" if text and not modifiers & CTRL else "rawKeyDown",
+            key=key,
+            code=code,
+            windowsVirtualKeyCode=vk,
+            modifiers=modifiers,
+        )
+        if text and not modifiers & CTRL:
+            down.update(text=text, unmodifiedText=text)
+        if commands:
+            down["commands"] = commands
+        dispatch = self.call if wait else self.send
+        dispatch("Input.dispatchKeyEvent", **down)
+        for _ in range(repeat):
+            dispatch("Input.dispatchKeyEvent", **down, autoRepeat=True)
+        dispatch(
+            "Input.dispatchKeyEvent",
+            type="keyUp",
+            key=key,
+            code=code,
+            windowsVirtualKeyCode=vk,
+            modifiers=modifiers,
+        )
+
+    def type_text(self, text: str) -> None:
+        """Type ``text`` one key at a time."""
+        for char in text:
+            self.key(char)
 
     def goto(self, url: str) -> None:
         """Navigate (does not wait for the page to settle: viser pages never go idle)."""
@@ -177,6 +276,37 @@ class Browser:
                 self.process.kill()
                 self.process.wait(10)
             shutil.rmtree(self.profile, ignore_errors=True)
+
+
+def _send_pointer_path(
+    url: str, points: list[tuple[float, float]], hz: float, modifiers: int, out: Any
+) -> None:
+    """:meth:`Browser.pointer_path`'s process: connect, then one move every 1/hz s."""
+    with connect(url, max_size=None, open_timeout=20) as ws:
+        sent = []
+        t0 = time.perf_counter()
+        for k, (x, y) in enumerate(points):
+            delay = t0 + k / hz - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            params = dict(
+                type="mouseMoved",
+                x=x,
+                y=y,
+                button="left",
+                buttons=1,
+                clickCount=0,
+                modifiers=modifiers,
+            )
+            message = {"id": k + 1, "method": "Input.dispatchMouseEvent", "params": params}
+            ws.send(json.dumps(message))
+            sent.append(time.perf_counter() - t0)
+        replies = 0
+        deadline = time.monotonic() + 30
+        while replies < len(points) and time.monotonic() < deadline:  # all handled
+            if "id" in json.loads(ws.recv(timeout=max(0.1, deadline - time.monotonic()))):
+                replies += 1
+    out.send(sent)
 
 
 def js_string(text: str) -> str:
