@@ -162,14 +162,23 @@ def test_the_marker_dragged_to_each_side_of_an_object_is_recognized(model_set):
             moves: list[float] = []
             drag, move = view._drag, view._drag.move
             drag.move = lambda p: (moves.append(time.monotonic()), move(p))  # counted
+            reported: list[np.ndarray] = []  # where the page says its camera is
+            view.client.camera.on_update(lambda c: reported.append(np.array(c.position)))
             camera = "Overview"
             for action, (preset, modifiers, bend) in plans.items():
-                if preset != camera:
-                    choose(browser, [camera], preset)
-                    camera = preset
-                    time.sleep(2.0)
                 canvas = browser.evaluate(CANVAS)
                 pose = fit_to_aspect(PRESETS[preset], canvas[2] / canvas[3])
+                if preset != camera:
+                    reported.clear()
+                    choose(browser, [camera], preset)
+                    camera = preset
+                    wait_until(  # the page has moved its camera there
+                        lambda pose=pose: any(
+                            np.allclose(p, pose.position, atol=1e-3) for p in reported
+                        ),
+                        60,
+                    )
+                    time.sleep(1.0)
                 path = project(pose, canvas, minimum_jerk(start, goals[action], bend, n))
                 before = int(browser.evaluate(f"{STATUS}.dataset.cycles"))
                 # the pointer rests on the marker first, as a hand does before it grabs
@@ -180,6 +189,10 @@ def test_the_marker_dragged_to_each_side_of_an_object_is_recognized(model_set):
                 moves.clear()
                 sent = np.array(browser.pointer_path(path[1:], POINTER_HZ, modifiers))
                 browser.mouse("mouseReleased", *path[-1], buttons=0, modifiers=modifiers)
+                try:
+                    wait_until(lambda: len(moves) > 0, 30)
+                except AssertionError:
+                    raise AssertionError(f"the press at {path[0]} missed the marker") from None
                 browser.wait_for(f"{STATUS}.dataset.cycles > {before}", 60)
                 page = browser.evaluate("window.__moves")
                 counts[action] = {
