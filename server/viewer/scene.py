@@ -9,8 +9,10 @@ its session's latest :class:`~server.game.game.GameSnapshot` at
 
 The package, by concern: ``meshes`` (the geometry from MuJoCo), ``nodes``
 (one client's nodes, built once and posed inside ``client.atomic()``),
-``panel`` (the panel's text and HTML, pure functions of a snapshot), ``view``
-(one browser's nodes, panel and controls) and this module.
+``panel`` (the panel's text and HTML, pure functions of a snapshot), ``camera``
+(the presets, fitted to a canvas, and the drag's plane), ``keyboard`` (the
+marker moved by keys), ``view`` (one browser's nodes, panel and controls) and
+this module.
 """
 
 from __future__ import annotations
