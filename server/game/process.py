@@ -443,6 +443,10 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
     from clp.model_io import load_model_set
 
     set_process_name(ZYGOTE_NAME)
+    # A Ctrl-C or a service stop signals the whole process group: the server stops the
+    # zygote itself (it closes its socket), and the zygote its game processes.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.WARNING)
     model_set = load_model_set(models_dir)
     objects = {k: np.asarray(v, dtype=float) for k, v in settings.objects.items()}
@@ -471,8 +475,7 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
                         status = 0
                         try:
                             conn.close()
-                            set_process_name(GAME_NAME)
-                            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                            set_process_name(GAME_NAME)  # SIGINT, SIGTERM ignored, as above
                             _game_main(Connection(fd), spec, model_set, factory, settings)
                         except BaseException:
                             logger.exception("game process %d failed", os.getpid())
@@ -491,9 +494,9 @@ def _zygote_main(conn: Connection, models_dir: str, settings: Settings) -> None:
     except (EOFError, OSError, BrokenPipeError):
         return
     finally:
-        for pid in children:
+        for pid in children:  # the server has stopped its games; these are leftovers
             with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGTERM)
+                os.kill(pid, signal.SIGKILL)
 
 
 # ---- the server's side ---------------------------------------------------------------
