@@ -70,6 +70,7 @@ from server.game.sessions import (
     RobotFactory,
     Session,
     SessionClosed,
+    Subscribers,
     TableInfo,
     log_tag,
 )
@@ -705,8 +706,7 @@ class ProcessSession:
         self.table: TableInfo
         self._conn: Connection | None = None
         self._send_lock = threading.Lock()
-        self._subscribers: list[Subscriber] = []
-        self._sub_lock = threading.Lock()
+        self._subscribers = Subscribers(spec.session_id)
         self._stop = threading.Event()
         self._reader_done = threading.Event()
         self._snapshot: GameSnapshot | None = None
@@ -890,30 +890,13 @@ class ProcessSession:
         self._emit([Error(message=message), Restarted(reason=lost)])
 
     def _emit(self, events: list[GameEvent]) -> None:
-        if not events:
-            return
-        with self._sub_lock:
-            subscribers = list(self._subscribers)
-        for event in events:
-            for sub in subscribers:
-                try:
-                    sub(event)
-                except Exception:
-                    logger.exception("session %s: a subscriber failed", log_tag(self.id))
+        self._subscribers.emit(events)
 
     # ---- what a Session offers ---------------------------------------------------
 
     def subscribe(self, subscriber: Subscriber) -> Callable[[], None]:
         """Receive every event (called on the relay's thread; keep it quick)."""
-        with self._sub_lock:
-            self._subscribers.append(subscriber)
-
-        def unsubscribe() -> None:
-            with self._sub_lock:
-                if subscriber in self._subscribers:
-                    self._subscribers.remove(subscriber)
-
-        return unsubscribe
+        return self._subscribers.add(subscriber)
 
     def snapshot(self) -> GameSnapshot | None:
         """The latest state the game process sent (at ``settings.scene_hz``)."""

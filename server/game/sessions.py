@@ -94,6 +94,40 @@ def log_tag(session_id: str) -> str:
     return session_id[:6] + "…"
 
 
+class Subscribers:
+    """Who receives a session's events; each called in turn, a failing one logged."""
+
+    def __init__(self, session_id: str) -> None:
+        self._id = session_id
+        self._subscribers: list[Subscriber] = []
+        self._lock = threading.Lock()
+
+    def add(self, subscriber: Subscriber) -> Callable[[], None]:
+        """Add ``subscriber``; returns what removes it."""
+        with self._lock:
+            self._subscribers.append(subscriber)
+
+        def unsubscribe() -> None:
+            with self._lock:
+                if subscriber in self._subscribers:
+                    self._subscribers.remove(subscriber)
+
+        return unsubscribe
+
+    def emit(self, events: list[GameEvent]) -> None:
+        """Give every event to every subscriber."""
+        if not events:
+            return
+        with self._lock:
+            subscribers = list(self._subscribers)
+        for event in events:
+            for sub in subscribers:
+                try:
+                    sub(event)
+                except Exception:
+                    logger.exception("session %s: a subscriber failed", log_tag(self._id))
+
+
 class DragControl(Protocol):
     """A dragged marker as a viewer moves it."""
 
@@ -271,8 +305,7 @@ class Session:
         self.closed_reason: str | None = None
         self._commands: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self._input: queue.Queue[SessionInput] = queue.Queue(maxsize=2048)
-        self._subscribers: list[Subscriber] = []
-        self._sub_lock = threading.Lock()
+        self._subscribers = Subscribers(session_id)
         self._stop = threading.Event()
         self._snapshot: GameSnapshot | None = None
         self._snapshot_every = max(1, round(settings.tick_hz / settings.scene_hz))
@@ -351,15 +384,7 @@ class Session:
 
     def subscribe(self, subscriber: Subscriber) -> Callable[[], None]:
         """Receive every event (called on the loop's thread; keep it quick)."""
-        with self._sub_lock:
-            self._subscribers.append(subscriber)
-
-        def unsubscribe() -> None:
-            with self._sub_lock:
-                if subscriber in self._subscribers:
-                    self._subscribers.remove(subscriber)
-
-        return unsubscribe
+        return self._subscribers.add(subscriber)
 
     def snapshot(self) -> GameSnapshot | None:
         """The latest state for a viewer (refreshed at ``settings.scene_hz``)."""
@@ -452,16 +477,7 @@ class Session:
     # ---- the loops ---------------------------------------------------------------
 
     def _emit(self, events: list[GameEvent]) -> None:
-        if not events:
-            return
-        with self._sub_lock:
-            subscribers = list(self._subscribers)
-        for event in events:
-            for sub in subscribers:
-                try:
-                    sub(event)
-                except Exception:
-                    logger.exception("session %s: a subscriber failed", log_tag(self.id))
+        self._subscribers.emit(events)
 
     def _run_commands(self) -> None:
         while True:
