@@ -126,6 +126,9 @@ class Trace:
     onset: float
     """True movement onset (s) of the transformed observation."""
     end: float
+    support: Array | None = None
+    """The data-support term before μ and σ (``RecognitionResult.support``), when the
+    recognizer kept it."""
 
     def decision(self, threshold: float) -> tuple[int | None, float | None]:
         """(hypothesis index, decision time) for threshold Υ, or (None, None)."""
@@ -172,6 +175,7 @@ def trace(
         errors=result.errors,
         onset=onset,
         end=end,
+        support=result.support,
     )
 
 

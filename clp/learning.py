@@ -325,6 +325,9 @@ class ModelSet:
     """κ of the default recognizer (path weighting), chosen as τ; None: the default."""
     velocity_weight: float | None = None
     """c of the default recognizer, chosen as τ; None: the default."""
+    support_weight: float | None = None
+    """μ of the default recognizer's data-support term (:mod:`clp.data_support`), chosen
+    as τ; None: the default (``clp.recognition.DEFAULT_SUPPORT_WEIGHT``)."""
     time_scale: float = 1.0
     """s: how much longer than a 1-s reach this data's movements are; the
     primitive's and the smoothing's time constants are scaled by it, and so are
@@ -384,6 +387,24 @@ def _support_table(model: LWPR, n_data: int) -> tuple[Array, Array, bool, Array]
     return c, d, diag, np.asarray(model.config.norm_in, dtype=float)
 
 
+def support_distance(model: LWPR) -> Callable[[Array], Array]:
+    """The smallest Mahalanobis distance q to a trustworthy receptive field, as a function of z.
+
+    Built once from the model's state: returns a function mapping inputs of
+    shape (n, N) to min_k (x − c_k)ᵀ D_k (x − c_k) over every output's
+    trustworthy receptive fields (x: z in LWPR's normalised units), shape (n,);
+    infinite for a model without any.
+    """
+    c, d, diag, norm_in = support_table(model)
+
+    def distance(z: Array) -> Array:
+        if len(c) == 0:
+            return np.full(z.shape[0], np.inf)
+        return _smallest_distance(np.ascontiguousarray(z, dtype=float), norm_in, c, d, diag)
+
+    return distance
+
+
 def activation_support(model: LWPR) -> Callable[[Array], Array]:
     """The largest activation of any trustworthy receptive field, as a function of z.
 
@@ -391,13 +412,10 @@ def activation_support(model: LWPR) -> Callable[[Array], Array]:
     shape (n, N) to the largest w_k = exp(−½ (x − c_k)ᵀ D_k (x − c_k)) over
     every output's trustworthy receptive fields, shape (n,), in [0, 1].
     """
-    c, d, diag, norm_in = support_table(model)
+    distance = support_distance(model)
 
     def support(z: Array) -> Array:
-        if len(c) == 0:
-            return np.zeros(z.shape[0])
-        q = _smallest_distance(np.ascontiguousarray(z, dtype=float), norm_in, c, d, diag)
-        return np.exp(-0.5 * q)
+        return np.exp(-0.5 * distance(z))
 
     return support
 

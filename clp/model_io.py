@@ -97,6 +97,7 @@ def save_model_set(model_set: ModelSet, folder: str | os.PathLike) -> Path:
             "error_time_constant": model_set.error_time_constant,
             "error_path_constant": model_set.error_path_constant,
             "velocity_weight": model_set.velocity_weight,
+            "support_weight": model_set.support_weight,
             "time_scale": model_set.time_scale,
             "tuning": model_set.tuning,
             "primitive": dataclasses.asdict(model_set.primitive),
@@ -158,8 +159,10 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
             for name in ("error_time_constant", "error_path_constant", "online_onset_speed")
         }
         time_scale = float(manifest.get("time_scale", 1.0))
-        weight = manifest.get("velocity_weight")
-        velocity_weight = None if weight is None else float(weight)
+        weights = {
+            name: None if manifest.get(name) is None else float(manifest[name])
+            for name in ("velocity_weight", "support_weight")
+        }
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: missing or bad field ({exc})") from None
     if not (np.isfinite(time_scale) and time_scale > 0):
@@ -167,8 +170,9 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
     for name, value in constants.items():
         if value is not None and not (np.isfinite(value) and value > 0):
             raise ValueError(f"{path}: {name} must be > 0 or null, got {value}")
-    if velocity_weight is not None and not (np.isfinite(velocity_weight) and velocity_weight >= 0):
-        raise ValueError(f"{path}: velocity_weight must be >= 0 or null, got {velocity_weight}")
+    for name, value in weights.items():
+        if value is not None and not (np.isfinite(value) and value >= 0):
+            raise ValueError(f"{path}: {name} must be >= 0 or null, got {value}")
     tuning = manifest.get("tuning")
     if tuning is not None and not isinstance(tuning, dict):
         raise ValueError(f"{path}: tuning must be an object or null")
@@ -216,7 +220,8 @@ def load_model_set(folder: str | os.PathLike) -> ModelSet:
         online_onset_speed=constants["online_onset_speed"],
         error_time_constant=constants["error_time_constant"],
         error_path_constant=constants["error_path_constant"],
-        velocity_weight=velocity_weight,
+        velocity_weight=weights["velocity_weight"],
+        support_weight=weights["support_weight"],
         time_scale=time_scale,
         tuning=tuning,
     )

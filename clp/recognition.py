@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from clp._rollout_kernel import Forcing, clp_steps, forcing_tables
 from clp.cumulative_error import accumulate, tempo_bank
+from clp.data_support import DataSupport
 from clp.learning import ModelSet
 from clp.lwpr import LWPR
 from clp.preprocess import CausalEstimator, SmoothingConfig, causal_fits
@@ -84,6 +85,16 @@ class RecognitionConfig:
     """κ: the error scale of ``path`` weighting (unit-free; smaller decides earlier)."""
     error_time_constant: float | None = None
     """τ (s): the error scale of ``time`` weighting (smaller decides earlier)."""
+    support_weight: float | None = None
+    """μ: weight of the data-support term (:mod:`clp.data_support`: how far each observed
+    state is from the receptive fields of the hypothesis' action) added to the
+    error; 0 leaves it out."""
+    support_tempo_count: int = 9
+    """Tempos, log-spaced over ``tempo_range``, at which the support term compares the
+    observed velocity with the demonstrations' (the best one counts)."""
+    keep_support: bool = False
+    """Compute the support term and return it (``RecognitionResult.support``) even when
+    μ is 0 (the tuning reads every μ off one run)."""
     horizon_s: float = 3.0
     """Length of the mental simulation, in seconds of a 1-s reach (it is scaled by
     the model set's time scale); later samples compare with its end (a reach of
@@ -113,8 +124,12 @@ class RecognitionConfig:
             value = getattr(self, name)
             if value is not None and not 0 < value < np.inf:
                 raise ValueError(f"{name} must be > 0 and finite, got {value}")
-        if self.velocity_weight is not None and not 0 <= self.velocity_weight < np.inf:
-            raise ValueError(f"velocity_weight must be >= 0, got {self.velocity_weight}")
+        for name in ("velocity_weight", "support_weight"):
+            value = getattr(self, name)
+            if value is not None and not 0 <= value < np.inf:
+                raise ValueError(f"{name} must be >= 0 and finite, got {value}")
+        if self.support_tempo_count < 1:
+            raise ValueError(f"support_tempo_count must be >= 1, got {self.support_tempo_count}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
         if not 0 <= self.onset_backdate <= 1:
@@ -131,6 +146,7 @@ class RecognitionConfig:
             "tempo_range": (1.0, 1.0),
             "tempo_count": 1,
             "velocity_weight": 0.0,
+            "support_weight": 0.0,
         }
         return cls(**(fields | changes))
 
@@ -138,6 +154,11 @@ class RecognitionConfig:
     def tempos(self) -> Array:
         """The bank of tempos α, shape (tempo_count,)."""
         return tempo_bank(*self.tempo_range, self.tempo_count)
+
+    @property
+    def support_tempos(self) -> Array:
+        """The tempos of the support term, shape (support_tempo_count,)."""
+        return tempo_bank(*self.tempo_range, self.support_tempo_count)
 
 
 DEFAULT_ERROR_TIME_CONSTANT = 0.002
@@ -152,6 +173,10 @@ DEFAULT_ERROR_PATH_CONSTANT = 0.002
 DEFAULT_VELOCITY_WEIGHT = 0.15
 """c for a model set that carries no tuned value (``path`` weighting); see
 :data:`DEFAULT_ERROR_TIME_CONSTANT`."""
+
+DEFAULT_SUPPORT_WEIGHT = 0.0
+"""μ for a model set that carries no tuned value: no support term (the value
+``clp tune`` chose on paper-protocol's training split)."""
 
 
 def error_time_constant(config: RecognitionConfig, model_set: ModelSet) -> float:
@@ -177,6 +202,15 @@ def error_scale(config: RecognitionConfig, model_set: ModelSet) -> tuple[float, 
     else:
         cv = DEFAULT_VELOCITY_WEIGHT
     return sigma, cv
+
+
+def support_weight(config: RecognitionConfig, model_set: ModelSet) -> float:
+    """μ in force: the config's, else the model set's tuned one, else the default."""
+    if config.support_weight is not None:
+        return config.support_weight
+    if model_set.support_weight is not None:
+        return model_set.support_weight
+    return DEFAULT_SUPPORT_WEIGHT
 
 
 @dataclass(frozen=True)
@@ -378,6 +412,14 @@ class OnlineRecognizer:
         self._sigma, self._velocity_weight = error_scale(self.config, model_set)
         self._path = self.config.weighting == "path"
         self._tempos = self.config.tempos
+        self._support_weight = support_weight(self.config, model_set)
+        self._support = None
+        if self._support_weight > 0 or self.config.keep_support:
+            self._support = DataSupport(
+                [model_set.models[h.action].forcing_model for h in self.hypotheses],
+                np.stack([h.goal for h in self.hypotheses]),
+                self.config.support_tempos,
+            )
         horizon = self.config.horizon_s * model_set.time_scale
         self._n_horizon = int(np.ceil(horizon / model_set.primitive.dt))
         self.reset()
@@ -394,6 +436,8 @@ class OnlineRecognizer:
         self._rollout = np.empty((0, len(self.hypotheses), self._dims))
         self._n_rollout = 0
         self._running = np.zeros((len(self.hypotheses), len(self._tempos)))
+        self._support_running = np.zeros(len(self.hypotheses))
+        self._support_added: Array | None = None
         self._t_shown = 0.0
         self.errors = np.zeros(len(self.hypotheses))
         self.decision: Decision | None = None
@@ -496,6 +540,7 @@ class OnlineRecognizer:
         obs = causal_samples(t, x, sm)
         weights, valid, xh, vh, speed = obs.weights, obs.valid, obs.x, obs.v, obs.onset_speed
         errors = np.zeros((n, len(self.hypotheses)))
+        support = np.zeros_like(errors) if self._support is not None else None
         onset_at = np.flatnonzero(valid & (speed > self._onset_speed))
         decided_at = n
         if onset_at.size:
@@ -517,6 +562,10 @@ class OnlineRecognizer:
             filled[rows] = True
             carry = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
             errors[carry >= 0] = errors[carry[carry >= 0]]
+            if support is not None:
+                assert self._support_added is not None
+                support[rows[last_of_row]] = self._support_added[last_of_row]
+                support[carry >= 0] = support[carry[carry >= 0]]
             # The rule is tested where feeding one by one tests it: once per row (the
             # replayed samples only at the onset row, with all of them added).
             tested = np.flatnonzero(last_of_row)
@@ -536,6 +585,7 @@ class OnlineRecognizer:
                 )
                 if stop_at_decision:  # the tempos and simulations as they were then
                     self._running[:] = 0.0
+                    self._support_running[:] = 0.0
                     self._t_shown = 0.0
                     self._cover(float(t[decided_at]))
                     upto = acc[: hit + 1]
@@ -554,6 +604,7 @@ class OnlineRecognizer:
             rollouts=self.simulate_until(float(t[end - 1])) if end else self.rollouts,
             rollout_dt=self.model_set.primitive.dt,
             tempos=self.tempos,
+            support=None if support is None else support[:end],
         )
 
     def _observe(self, t: float, x: Array) -> None:
@@ -608,6 +659,13 @@ class OnlineRecognizer:
             weights, dt, self.model_set.length_scale, self._onset_speed, self._velocity_weight,
             self._path, self._running,
         )  # fmt: skip
+        if self._support is not None:
+            w = weights * np.linalg.norm(vs, axis=1) / self.model_set.length_scale
+            s = self._support.increments(xs, vs, w if self._path else weights)
+            support = self._support_running + np.cumsum(s, axis=0)
+            self._support_running = support[-1].copy()
+            self._support_added = support
+            running = running + self._support_weight * support
         return running / self._sigma
 
     def _start(self, t: float, x0: Array, v0: Array) -> None:
@@ -705,6 +763,9 @@ class RecognitionResult:
     rollout_dt: float
     tempos: Array
     """Each hypothesis' best tempo α at the end, shape (n_hypotheses,)."""
+    support: Array | None = None
+    """The data-support term Σ s after each sample (before μ and σ), shape (n,
+    n_hypotheses), when it was computed (μ > 0 or ``keep_support``)."""
 
 
 def recognize(

@@ -49,6 +49,7 @@ from clp.recognition import (
     hypothesis_labels,
     recognition_signals,
     recognize,
+    support_weight,
 )
 from clp.recordings import Dataset, Recording
 from clp.sweeps import (
@@ -91,13 +92,15 @@ FIGURES: tuple[str, ...] = (
 ABLATIONS: tuple[tuple[str, dict[str, Any]], ...] = (
     ("default (21 tempos 0.25–4×, path, velocity term)", {}),
     ("no velocity term (c = 0)", {"velocity_weight": 0.0}),
+    ("no data-support term (μ = 0)", {"support_weight": 0.0}),
     ("9 tempos 0.4–2.5×", {"tempo_range": (0.4, 2.5), "tempo_count": 9}),
     ("one tempo (α = 1)", {"tempo_range": (1.0, 1.0), "tempo_count": 1}),
     ("time weighting (τ), tempo bank, positions only", {
-        "weighting": "time", "velocity_weight": 0.0,
+        "weighting": "time", "velocity_weight": 0.0, "support_weight": 0.0,
     }),
     ("the paper's (one tempo, time, positions)", {
         "weighting": "time", "tempo_range": (1.0, 1.0), "tempo_count": 1, "velocity_weight": 0.0,
+        "support_weight": 0.0,
     }),
 )  # fmt: skip
 
@@ -287,6 +290,7 @@ def compute_report(
         "recognition": {
             "error_path_constant": error_scale(RecognitionConfig(), model_set)[0],
             "velocity_weight": error_scale(RecognitionConfig(), model_set)[1],
+            "support_weight": support_weight(RecognitionConfig(), model_set),
             "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
             "causal_window_s": model_set.smoothing.causal_window_s,
             "online_onset_speed": model_set.online_onset_speed or model_set.onset_speed,
@@ -787,7 +791,8 @@ def report_markdown(rep: dict, command: str = "") -> str:
             f"Recognition defaults, {source}: causal window {rc['causal_window_s']:g} s, onset "
             f"speed {rc['online_onset_speed']:.4g}; CLP (the default recognizer: a bank of "
             f"tempos 0.25–4×, errors along the path) κ = {rc.get('error_path_constant', 0):g}, "
-            f"velocity weight c = {rc.get('velocity_weight', 0):g}; CLP-paper (positions at "
+            f"velocity weight c = {rc.get('velocity_weight', 0):g}, data-support weight "
+            f"μ = {rc.get('support_weight', 0):g}; CLP-paper (positions at "
             f"equal time stamps, errors over time, eq. 11) and the baselines τ = "
             f"{rc['error_time_constant']:g} s.",
             "",

@@ -25,8 +25,10 @@ They are chosen here by a written procedure that reads only training recordings:
    training recordings), once per causal window and velocity weight c with
    the default recognizer, and once per causal window with the paper's.
 3. The error scale does not change a trace but its scale (errors are ∝ 1/κ,
-   ∝ 1/τ), so every κ and τ of the grids is read off the same traces.
-4. The rule: the candidate (window, c, κ) with the highest score — the pooled
+   ∝ 1/τ), and the data-support term (:mod:`clp.data_support`) adds to it
+   with weight μ, so every κ, μ and τ of the grids is read off the same
+   traces (the support term is kept apart in them).
+4. The rule: the candidate (window, c, μ, κ) with the highest score — the pooled
    success rate at Υ, averaged over the conditions — among those whose mean
    decision fraction on the plain observations is at most
    ``max_decision_fraction`` (0.4: the paper's "recognized before 50 % is
@@ -73,16 +75,19 @@ class TuningConfig:
     folds: int = 3
     """Folds of the cross-validation over start positions."""
     error_path_constants: tuple[float, ...] = (
-        0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003, 0.004, 0.006, 0.008, 0.012,
+        0.0005, 0.00075, 0.001, 0.0015, 0.002, 0.003, 0.004, 0.006, 0.008, 0.012, 0.016,
+        0.024, 0.032, 0.048,
     )  # fmt: skip
     """Grid of κ (the default recognizer's error scale)."""
     velocity_weights: tuple[float, ...] = (0.05, 0.15, 0.3)
     """Grid of c (the default recognizer's velocity weight)."""
+    support_weights: tuple[float, ...] = (0.0, 0.01, 0.03, 0.1, 0.3)
+    """Grid of μ (the default recognizer's data-support weight; 0: without it)."""
     error_time_constants: tuple[float, ...] = (
         0.001, 0.0015, 0.002, 0.0025, 0.003, 0.004, 0.005, 0.006, 0.008, 0.01, 0.015, 0.02,
     )  # fmt: skip
     """Grid of τ (s) (the paper's recognizer's error scale)."""
-    causal_windows_s: tuple[float, ...] = (0.1, 0.15)
+    causal_windows_s: tuple[float, ...] = (0.05, 0.1, 0.15)
     """Grid of causal window lengths (s, for a 1-s reach: scaled by the data's time scale)."""
     conditions: tuple[Condition, ...] = (
         Condition(),
@@ -110,8 +115,10 @@ class TuningConfig:
             grid = getattr(self, name)
             if not grid or min(grid) <= 0:
                 raise ValueError(f"{name} must be a non-empty grid of values > 0")
-        if not self.velocity_weights or min(self.velocity_weights) < 0:
-            raise ValueError("velocity_weights must be a non-empty grid of values >= 0")
+        for name in ("velocity_weights", "support_weights"):
+            grid = getattr(self, name)
+            if not grid or min(grid) < 0:
+                raise ValueError(f"{name} must be a non-empty grid of values >= 0")
         if not self.threshold >= 1:
             raise ValueError(f"threshold must be >= 1, got {self.threshold}")
         if not 0 < self.max_decision_fraction <= 1:
@@ -132,6 +139,8 @@ class Candidate:
     """``default`` (path-weighted, tempo bank) or ``paper``."""
     causal_window_s: float
     velocity_weight: float
+    support_weight: float
+    """μ (0 for the paper's recognizer, which has no support term)."""
     error_scale: float
     """κ (default) or τ in s (paper)."""
     success_rate: float
@@ -231,16 +240,32 @@ def _every_action_trains(
     return True
 
 
-def scaled(trace: Trace, factor: float) -> Trace:
-    """The trace with its errors multiplied by ``factor`` (a change of κ or τ)."""
-    return replace(trace, errors=trace.errors * factor)
+def scaled(trace: Trace, factor: float, support_weight: float = 0.0) -> Trace:
+    """The trace with its errors multiplied by ``factor`` (a change of κ or τ), after
+    adding its support term with weight μ (``support_weight``)."""
+    errors = trace.errors
+    if support_weight:
+        if trace.support is None:
+            raise ValueError(f"trace {trace.name!r} has no support term to weigh")
+        errors = errors + support_weight * trace.support
+    return replace(trace, errors=errors * factor, support=None)
 
 
 def _references(config: TuningConfig) -> list[tuple[str, float, RecognitionConfig]]:
     """(recognizer, c, config with unit error scale) of every trace set."""
     u = config.threshold
     out = [
-        ("default", c, RecognitionConfig(threshold=u, velocity_weight=c, error_path_constant=1.0))
+        (
+            "default",
+            c,
+            RecognitionConfig(
+                threshold=u,
+                velocity_weight=c,
+                error_path_constant=1.0,
+                support_weight=0.0,
+                keep_support=any(config.support_weights),
+            ),
+        )
         for c in config.velocity_weights
     ]
     return [*out, ("paper", 0.0, RecognitionConfig.paper(threshold=u, error_time_constant=1.0))]
@@ -305,21 +330,23 @@ def tune(
     for (w, r), per_condition in held.items():
         name, c, _ = references[r]
         grid = config.error_path_constants if name == "default" else config.error_time_constants
-        for sigma in grid:
-            results = [
-                outcomes_from_traces(
-                    [scaled(tr, 1.0 / sigma) for tr in trs], labels, config.threshold
-                )
-                for trs in per_condition
-            ]
-            plain = results[0]
-            score = float(np.mean([res.success_rate for res in results]))
-            candidates.append(
-                Candidate(
-                    name, w, c, sigma, plain.success_rate, plain.undecided,
-                    plain.mean_decision_fraction, score,
-                )
-            )  # fmt: skip
+        mus = config.support_weights if name == "default" else (0.0,)
+        for mu in mus:
+            for sigma in grid:
+                results = [
+                    outcomes_from_traces(
+                        [scaled(tr, 1.0 / sigma, mu) for tr in trs], labels, config.threshold
+                    )
+                    for trs in per_condition
+                ]
+                plain = results[0]
+                score = float(np.mean([res.success_rate for res in results]))
+                candidates.append(
+                    Candidate(
+                        name, w, c, mu, sigma, plain.success_rate, plain.undecided,
+                        plain.mean_decision_fraction, score,
+                    )
+                )  # fmt: skip
     chosen = choose(
         [c for c in candidates if c.recognizer == "default"], config.max_decision_fraction
     )
@@ -349,7 +376,7 @@ def choose(candidates: Sequence[Candidate], max_decision_fraction: float) -> Can
     early = [c for c in candidates if fraction(c) <= max_decision_fraction]
     if not early:
         return min(candidates, key=lambda c: (fraction(c), c.error_scale))
-    return min(early, key=lambda c: (-c.score, fraction(c), c.error_scale))
+    return min(early, key=lambda c: (-c.score, fraction(c), c.support_weight, c.error_scale))
 
 
 def with_causal_window(
@@ -374,6 +401,7 @@ def apply_tuning(
         tuned,
         error_path_constant=result.chosen.error_scale,
         velocity_weight=result.chosen.velocity_weight,
+        support_weight=result.chosen.support_weight,
         error_time_constant=result.chosen_paper.error_scale,
         tuning=result.to_dict(),
     )

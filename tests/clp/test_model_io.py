@@ -72,6 +72,13 @@ def test_refuses_an_invalid_config_value(saved):
         load_model_set(saved)
 
 
+@pytest.mark.parametrize("name", ["velocity_weight", "support_weight"])
+def test_refuses_a_negative_recognition_weight(saved, name):
+    _edit_manifest(saved, lambda m: m.update({name: -0.5}))
+    with pytest.raises(ValueError, match=f"{name} must be >= 0 or null, got -0.5"):
+        load_model_set(saved)
+
+
 def test_refuses_bad_json_and_missing_sets(saved, tmp_path):
     (saved / "model_set.json").write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):

@@ -110,8 +110,10 @@ def test_decisions_do_not_depend_on_the_sampling_rate(small_dataset, small_model
     assert same >= len(recs) - 1
 
 
-def test_decisions_do_not_depend_on_the_length_unit(small_dataset, small_training_config):
-    """The same data in mm: a model set trained on it decides the same."""
+@pytest.mark.parametrize("mu", [None, 0.1])
+def test_decisions_do_not_depend_on_the_length_unit(small_dataset, small_training_config, mu):
+    """The same data in mm: a model set trained on it decides the same (with the default
+    recognizer, and with the data-support term weighted by μ = 0.1)."""
     from dataclasses import replace
 
     from clp.learning import train_model_set
@@ -132,10 +134,11 @@ def test_decisions_do_not_depend_on_the_length_unit(small_dataset, small_trainin
     assert ms_mm.time_scale == pytest.approx(ms_m.time_scale)
     agree = 0
     tests = sub.test()[::3]
+    config = RecognitionConfig(support_weight=mu)
     for rec in tests:
-        a = recognize(ms_m, rec.t, rec.wrist, objects_of(rec, ms_m)).decision
+        a = recognize(ms_m, rec.t, rec.wrist, objects_of(rec, ms_m), config).decision
         r2 = scaled(rec, 1000.0)
-        b = recognize(ms_mm, r2.t, r2.wrist, objects_of(r2, ms_mm)).decision
+        b = recognize(ms_mm, r2.t, r2.wrist, objects_of(r2, ms_mm), config).decision
         agree += (a is None and b is None) or (
             a is not None and b is not None and a.label == b.label and abs(a.t - b.t) < 0.03
         )
@@ -191,8 +194,9 @@ def test_compiled_rollouts_equal_the_reference_step(small_dataset, small_model_s
 
 
 @pytest.mark.parametrize("gap", [False, True])
-def test_batch_path_equals_feeding_sample_by_sample(small_dataset, small_model_set, gap):
-    ms = small_model_set
+@pytest.mark.parametrize("mu", [None, 0.1])
+def test_batch_path_equals_feeding_sample_by_sample(small_dataset, small_model_set, gap, mu):
+    ms = dataclasses.replace(small_model_set, support_weight=mu)
     for rec in small_dataset.test()[::5]:
         wrist = rec.wrist.copy()
         if gap:

@@ -12,7 +12,12 @@ import pytest
 from clp.evaluation import Condition, trace
 from clp.learning import TrainingConfig
 from clp.model_io import load_model_set, save_model_set
-from clp.recognition import RecognitionConfig, error_scale, error_time_constant
+from clp.recognition import (
+    RecognitionConfig,
+    error_scale,
+    error_time_constant,
+    support_weight,
+)
 from clp.recordings import read_dataset, write_dataset
 from clp.tuning import (
     Candidate,
@@ -62,10 +67,10 @@ def test_folds_hold_whole_groups():
 
 def test_the_rule_prefers_success_among_early_candidates():
     c = [
-        Candidate("default", 0.1, 0.0, 0.002, 0.80, 0, 0.30, 0.80),
-        Candidate("default", 0.1, 0.0, 0.004, 0.90, 0, 0.45, 0.90),
-        Candidate("default", 0.2, 0.0, 0.004, 0.90, 0, 0.40, 0.90),  # as good, earlier
-        Candidate("default", 0.1, 0.0, 0.008, 0.95, 2, 0.60, 0.95),  # better but too late
+        Candidate("default", 0.1, 0.0, 0.0, 0.002, 0.80, 0, 0.30, 0.80),
+        Candidate("default", 0.1, 0.0, 0.0, 0.004, 0.90, 0, 0.45, 0.90),
+        Candidate("default", 0.2, 0.0, 0.0, 0.004, 0.90, 0, 0.40, 0.90),  # as good, earlier
+        Candidate("default", 0.1, 0.0, 0.0, 0.008, 0.95, 2, 0.60, 0.95),  # better but too late
     ]
     assert choose(c, 0.5) == c[2]
     # Nothing early enough: the earliest.
@@ -88,6 +93,24 @@ def test_the_error_scale_only_scales_the_errors(small_model_set, small_dataset, 
     direct = trace(small_model_set, rec, config=config)
     sigma = config.error_path_constant or config.error_time_constant
     np.testing.assert_allclose(scaled(ref, 1 / sigma).errors, direct.errors, rtol=1e-9)
+
+
+def test_the_support_weight_is_read_off_the_same_trace(small_model_set, small_dataset):
+    """A candidate's μ: the kept support term, weighted and scaled, is recognition with μ."""
+    rec = small_dataset.test()[1]
+    ref = trace(
+        small_model_set, rec,
+        config=RecognitionConfig(error_path_constant=1.0, support_weight=0.0, keep_support=True),
+    )  # fmt: skip
+    direct = trace(
+        small_model_set, rec,
+        config=RecognitionConfig(error_path_constant=0.003, support_weight=0.1),
+    )  # fmt: skip
+    np.testing.assert_allclose(scaled(ref, 1 / 0.003, 0.1).errors, direct.errors, rtol=1e-9)
+    without = replace(ref, support=None)
+    assert scaled(without, 2.0).errors == pytest.approx(2.0 * ref.errors)
+    with pytest.raises(ValueError, match="no support term"):
+        scaled(without, 1.0, 0.1)
 
 
 @pytest.fixture(scope="module")
@@ -124,10 +147,13 @@ def test_the_choice_travels_with_the_model_set(small_model_set, small_dataset, t
     # An explicit value still wins over the tuned one.
     assert error_scale(RecognitionConfig(error_path_constant=0.01), tuned)[0] == 0.01
     assert error_scale(RecognitionConfig(velocity_weight=0.5), tuned)[1] == 0.5
+    assert support_weight(RecognitionConfig(), tuned) == chosen.support_weight
+    assert support_weight(RecognitionConfig.paper(), tuned) == 0.0
     back = load_model_set(save_model_set(tuned, tmp_path / "m"))
     assert back.error_time_constant == tuned.error_time_constant
     assert back.error_path_constant == tuned.error_path_constant
     assert back.velocity_weight == tuned.velocity_weight
+    assert back.support_weight == tuned.support_weight
     assert back.smoothing == tuned.smoothing
     assert back.online_onset_speed == tuned.online_onset_speed
     assert back.tuning == json.loads(json.dumps(result.to_dict()))

@@ -55,6 +55,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="c of the default recognizer instead of the tuned one (default: tuned)",
     )
     p.add_argument(
+        "--support-weight",
+        type=float,
+        metavar="MU",
+        help="μ of the default recognizer's data-support term instead of the tuned one "
+        "(0: without it; default: tuned)",
+    )
+    p.add_argument(
         "--error-time-constant",
         type=float,
         metavar="T",
@@ -177,8 +184,9 @@ def train_with_progress(
     stderr; returns the ModelSet. Only the training split is read.
 
     ``overrides`` (``causal_window_s``, ``error_path_constant``, ``velocity_weight``,
-    ``error_time_constant``) replace the tuned or default values; ``init_D`` replaces
-    LWPR's initial distance metric (``TrainingConfig.init_D``) in tuning and training."""
+    ``support_weight``, ``error_time_constant``) replace the tuned or default values;
+    ``init_D`` replaces LWPR's initial distance metric (``TrainingConfig.init_D``) in tuning
+    and training."""
     from tqdm import tqdm
 
     from clp.learning import TrainingConfig, train_model_set
@@ -224,12 +232,15 @@ def train_with_progress(
 
 def check_overrides(overrides: dict[str, float]) -> None:
     """Raise ValueError naming the first unknown or out-of-range recognition default."""
-    known = {"causal_window_s", "error_path_constant", "velocity_weight", "error_time_constant"}
+    known = {
+        "causal_window_s", "error_path_constant", "velocity_weight", "support_weight",
+        "error_time_constant",
+    }  # fmt: skip
     unknown = set(overrides) - known
     if unknown:
         raise ValueError(f"unknown recognition defaults {sorted(unknown)}; known {sorted(known)}")
     for name, value in overrides.items():
-        low = 0.0 if name == "velocity_weight" else None
+        low = 0.0 if name in ("velocity_weight", "support_weight") else None
         if not (value >= 0 if low is not None else value > 0):
             raise ValueError(f"{name} must be {'>= 0' if low is not None else '> 0'}, got {value}")
 
@@ -257,7 +268,8 @@ def describe_choice(result) -> str:
     c, p = result.chosen, result.chosen_paper
     return (
         f"chose causal window = {c.causal_window_s:g} s, κ = {c.error_scale:g}, velocity "
-        f"weight c = {c.velocity_weight:g} (held-out success {c.success_rate:.3f}, undecided "
+        f"weight c = {c.velocity_weight:g}, support weight μ = {c.support_weight:g} "
+        f"(held-out success {c.success_rate:.3f}, undecided "
         f"{c.undecided}, mean decision fraction {frac(c)}, score {c.score:.3f}); the paper's "
         "recognizer τ = "
         f"{p.error_scale:g} s ({p.success_rate:.3f} at {frac(p)}); {result.config.folds} folds "
@@ -268,7 +280,12 @@ def describe_choice(result) -> str:
 def cmd_train(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from clp.recognition import RecognitionConfig, error_scale, error_time_constant
+    from clp.recognition import (
+        RecognitionConfig,
+        error_scale,
+        error_time_constant,
+        support_weight,
+    )
 
     overrides = {
         name: value
@@ -276,6 +293,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             ("causal_window_s", args.causal_window),
             ("error_path_constant", args.error_path_constant),
             ("velocity_weight", args.velocity_weight),
+            ("support_weight", args.support_weight),
             ("error_time_constant", args.error_time_constant),
         )
         if value is not None
@@ -312,6 +330,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             "online_onset_speed": model_set.online_onset_speed,
             "error_path_constant": sigma,
             "velocity_weight": cv,
+            "support_weight": support_weight(RecognitionConfig(), model_set),
             "error_time_constant": error_time_constant(RecognitionConfig(), model_set),
             "causal_window_s": model_set.smoothing.causal_window_s,
             "lwpr": {
@@ -350,7 +369,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"{model_set.training.init_D:g} on inputs scaled by their half ranges"
     )
     print(
-        f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, causal window = "
+        f"recognition ({source}): κ = {sigma:g}, c = {cv:g}, "
+        f"μ = {support_weight(RecognitionConfig(), model_set):g}, causal window = "
         f"{model_set.smoothing.causal_window_s:g} s, onset speed "
         f"{model_set.online_onset_speed or model_set.onset_speed:.4g}; the paper's recognizer "
         f"τ = {tau:g} s"
@@ -375,14 +395,15 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print()
         return 0
     print(
-        "recognizer  window (s)  c      scale     success  undecided  mean decision fraction  "
-        "score (all conditions)"
+        "recognizer  window (s)  c      μ      scale     success  undecided  "
+        "mean decision fraction  score (all conditions)"
     )
     for c in result.candidates:
         frac = "n/a" if c.mean_decision_fraction is None else f"{c.mean_decision_fraction:.3f}"
         mark = "  <- chosen" if c in (result.chosen, result.chosen_paper) else ""
         print(
             f"{c.recognizer:<11} {c.causal_window_s:<11g} {c.velocity_weight:<6g} "
+            f"{c.support_weight:<6g} "
             f"{c.error_scale:<9g} {c.success_rate:.3f}    {c.undecided:<10d} {frac:<23} "
             f"{c.score:.3f}{mark}"
         )

@@ -1,0 +1,115 @@
+"""The data-support term: distances to the receptive fields, its weight, and how it adds up."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from clp.data_support import DISTANCE_CAP, DataSupport
+from clp.learning import support_table
+from clp.recognition import RecognitionConfig, recognize
+from tests.helpers import assert_close
+
+
+def objects_of(rec, ms):
+    return {o: rec.object_position(o) for o in ms.objects}
+
+
+def a_centre(model):
+    """A trustworthy receptive field's centre in z (input) units."""
+    c, _, _, norm_in = support_table(model)
+    return c[0] * norm_in
+
+
+def test_a_state_at_a_centre_is_supported_and_a_far_one_is_capped(small_model_set):
+    ms = small_model_set
+    model = ms.models[ms.actions[0]].forcing_model
+    z = a_centre(model)
+    d = ms.dims
+    goal = np.array([0.3, -0.2, 0.1])[:d]
+    support = DataSupport([model], goal[None], np.array([1.0]))
+    x = np.stack([goal + z[:d], goal + z[:d] + 100.0 * ms.length_scale])
+    v = np.stack([z[d:], z[d:]])
+    q = support.distances(x, v)
+    assert q.shape == (2, 1)
+    assert q[0, 0] == pytest.approx(0.0, abs=1e-12)  # the goal-centred state is the centre
+    assert q[1, 0] == DISTANCE_CAP
+    # s = w · min(q, q_max) / 2
+    assert_close(support.increments(x, v, np.array([2.0, 3.0])), [[0.0], [1.5 * DISTANCE_CAP]])
+
+
+def test_the_best_tempo_brings_the_velocity_to_the_demonstrations(small_model_set):
+    ms = small_model_set
+    model = ms.models[ms.actions[0]].forcing_model
+    z = a_centre(model)
+    d = ms.dims
+    x, v = z[None, :d], z[None, d:]
+    one = DataSupport([model], np.zeros((1, d)), np.array([1.0]))
+    bank = DataSupport([model], np.zeros((1, d)), np.array([0.5, 1.0, 2.0]))
+    assert one.distances(x, 2.0 * v)[0, 0] > 0  # twice as fast: off the centre at α = 1
+    assert bank.distances(x, 2.0 * v)[0, 0] == pytest.approx(0.0, abs=1e-12)  # α = 2 in A
+
+
+def test_bad_arguments_are_refused(small_model_set):
+    model = small_model_set.models[small_model_set.actions[0]].forcing_model
+    with pytest.raises(ValueError, match="goals"):
+        DataSupport([model], np.zeros((2, 3)), np.array([1.0]))
+    with pytest.raises(ValueError, match="tempos"):
+        DataSupport([model], np.zeros((1, 3)), np.array([0.0, 1.0]))
+    with pytest.raises(ValueError, match="support_weight"):
+        RecognitionConfig(support_weight=-0.1)
+
+
+def test_errors_are_the_cumulative_error_plus_mu_times_the_support_term(
+    small_dataset, small_model_set
+):
+    """What the tuning relies on: errors(μ) = (errors(0) + μ · support) / κ."""
+    ms = small_model_set
+    rec = small_dataset.test()[2]
+    objs = objects_of(rec, ms)
+    kept = recognize(ms, rec.t, rec.wrist, objs, RecognitionConfig(keep_support=True))
+    plain = recognize(ms, rec.t, rec.wrist, objs)
+    assert plain.support is None  # μ = 0: not computed
+    assert kept.support is not None and kept.support.shape == kept.errors.shape
+    assert_close(kept.errors, plain.errors)
+    assert np.all(np.diff(kept.support, axis=0) >= 0)  # a sum of non-negative terms
+    assert kept.support[-1].max() > 0
+    kappa = 0.004
+    mixed = recognize(
+        ms, rec.t, rec.wrist, objs,
+        RecognitionConfig(support_weight=0.3, error_path_constant=kappa),
+    )  # fmt: skip
+    unit = recognize(ms, rec.t, rec.wrist, objs, RecognitionConfig(error_path_constant=kappa))
+    assert_close(mixed.errors, unit.errors + 0.3 * kept.support / kappa, atol=1e-9)
+
+
+def test_the_support_term_skips_occluded_samples_and_is_causal(small_dataset, small_model_set):
+    ms = dataclasses.replace(small_model_set, support_weight=0.1)
+    rec = small_dataset.test()[4]
+    objs = objects_of(rec, ms)
+    n = len(rec.t)
+    whole = recognize(ms, rec.t, rec.wrist, objs)
+    head = recognize(ms, rec.t[: n // 2], rec.wrist[: n // 2], objs)
+    assert_close(head.support, whole.support[: n // 2])
+    wrist = rec.wrist.copy()
+    wrist[n // 3 : n // 2] = np.nan
+    hidden = recognize(ms, rec.t, wrist, objs)
+    assert hidden.support is not None
+    # Nothing is added while the hand is hidden.
+    assert_close(
+        hidden.support[n // 3 : n // 2],
+        np.repeat(hidden.support[n // 3 - 1][None], n // 2 - n // 3, 0),
+    )
+
+
+def test_the_model_set_carries_its_support_weight(tmp_path, small_model_set):
+    from clp.model_io import load_model_set, save_model_set
+
+    ms = dataclasses.replace(small_model_set, support_weight=0.03)
+    save_model_set(ms, tmp_path / "m")
+    assert load_model_set(tmp_path / "m").support_weight == 0.03
+    ms = dataclasses.replace(small_model_set, support_weight=None)
+    save_model_set(ms, tmp_path / "n")
+    assert load_model_set(tmp_path / "n").support_weight is None
