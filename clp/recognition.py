@@ -663,7 +663,8 @@ class OnlineRecognizer:
             w = weights * np.linalg.norm(vs, axis=1) / self.model_set.length_scale
             s = self._support.increments(xs, vs, w if self._path else weights)
             support = self._support_running + np.cumsum(s, axis=0)
-            self._support_running = support[-1].copy()
+            if len(support):
+                self._support_running = support[-1].copy()
             self._support_added = support
             running = running + self._support_weight * support
         return running / self._sigma

@@ -113,3 +113,16 @@ def test_the_model_set_carries_its_support_weight(tmp_path, small_model_set):
     ms = dataclasses.replace(small_model_set, support_weight=None)
     save_model_set(ms, tmp_path / "n")
     assert load_model_set(tmp_path / "n").support_weight is None
+
+
+def test_an_observation_that_ends_at_its_onset_adds_nothing(small_dataset, small_model_set):
+    """No sample after the onset's: the support term is empty, not an error."""
+    ms = dataclasses.replace(small_model_set, support_weight=0.1)
+    rec = small_dataset.test()[0]
+    objs = objects_of(rec, ms)
+    config = RecognitionConfig(onset_backdate=0.0)
+    whole = recognize(ms, rec.t, rec.wrist, objs, config)
+    j = int(np.searchsorted(rec.t, whole.onset_time))
+    cut = recognize(ms, rec.t[: j + 1], rec.wrist[: j + 1], objs, config)
+    assert cut.onset_time == whole.onset_time
+    assert_close(cut.support, np.zeros_like(cut.support))
