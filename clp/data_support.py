@@ -11,11 +11,12 @@ action's LWPR?
 
 Per observed sample a and hypothesis i (action a_i, goal g_i):
 
-    q_ai = min over α ∈ A of min_k (z − c_k)ᵀ D_k (z − c_k),  z = [x_a − g_i, ẋ_a / α]
+    q_ai = min_k min over α ∈ [α_lo, α_hi] of (z − c_k)ᵀ D_k (z − c_k),  z = [x_a − g_i, ẋ_a / α]
 
 (the smallest Mahalanobis distance to a trustworthy receptive field, in LWPR's
 normalised inputs, with the observed velocity brought to the demonstrations'
-tempo by the best of a few tempos A), and
+tempo by the best tempo of the recognizer's range: for each field the
+distance is a quadratic in u = 1/α, minimised in closed form), and
 
     s_ai = w_a · min(q_ai, q_max) / 2,
 
@@ -33,9 +34,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from clp.learning import support_distance
+from clp.learning import support_table
 from clp.lwpr import LWPR
 
 Array = NDArray[np.float64]
@@ -51,7 +53,8 @@ class DataSupport:
     Args:
         models: each hypothesis' action's LWPR (forcing model), in hypothesis order.
         goals: each hypothesis' goal, shape (n_hypotheses, d).
-        tempos: the tempos A at which the observed velocity is compared (α > 0).
+        tempo_range: (α_lo, α_hi), the slowest and fastest tempo of the observation
+            against the demonstrations.
         cap: q_max.
     """
 
@@ -59,33 +62,160 @@ class DataSupport:
         self,
         models: Sequence[LWPR],
         goals: Array,
-        tempos: Array,
+        tempo_range: tuple[float, float],
         cap: float = DISTANCE_CAP,
     ) -> None:
         goals = np.asarray(goals, dtype=float)
         if goals.ndim != 2 or goals.shape[0] != len(models):
             raise ValueError(f"goals has shape {goals.shape}, expected ({len(models)}, d)")
-        tempos = np.asarray(tempos, dtype=float)
-        if tempos.ndim != 1 or not tempos.size or not np.all(tempos > 0):
-            raise ValueError(f"tempos must be a non-empty list of values > 0, got {tempos}")
+        low, high = (float(a) for a in tempo_range)
+        if not 0 < low <= high < np.inf:
+            raise ValueError(f"tempo_range must be 0 < low <= high, got {tempo_range}")
         if not cap > 0:
             raise ValueError(f"cap must be > 0, got {cap}")
-        self._distances = [support_distance(m) for m in models]
-        self._goals = goals
-        self._tempos = tempos
+        self._fields = _Fields([support_table(m) for m in models], goals.shape[1])
+        self._goals = np.ascontiguousarray(goals)
+        self._u = (1.0 / high, 1.0 / low)
         self._cap = float(cap)
+        self._last = np.zeros(len(models), dtype=np.int64)  # each one's nearest field so far
 
     def distances(self, x: Array, v: Array) -> Array:
         """q of every sample and hypothesis, capped; x, v shape (m, d), out (m, n_hypotheses)."""
-        x = np.asarray(x, dtype=float)
-        v = np.asarray(v, dtype=float)
-        out = np.full((len(x), len(self._distances)), self._cap)
-        for i, distance in enumerate(self._distances):
-            rel = x - self._goals[i]
-            for alpha in self._tempos:
-                np.minimum(out[:, i], distance(np.hstack([rel, v / alpha])), out=out[:, i])
-        return out
+        f = self._fields
+        return _distances(
+            np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float),
+            self._goals, f.start, f.norm_in, f.c, f.d, f.diag, f.diagonal, f.by_row, f.schur,
+            *self._u, self._cap, self._last,
+        )  # fmt: skip
 
     def increments(self, x: Array, v: Array, weights: Array) -> Array:
         """s of every sample and hypothesis: weights (m,) times half the capped distance."""
         return np.asarray(weights, dtype=float)[:, None] * 0.5 * self.distances(x, v)
+
+
+class _Fields:
+    """Every hypothesis' trustworthy receptive fields, one after another (hypothesis i owns
+    rows start[i]:start[i + 1]), in the layouts the compiled search reads."""
+
+    def __init__(self, tables: Sequence[tuple[Array, Array, bool, Array]], dim: int) -> None:
+        n_in = 2 * dim
+        sizes = [len(c) for c, _, _, _ in tables]
+        self.start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        self.norm_in = np.ascontiguousarray([t[3] for t in tables], dtype=float).reshape(-1, n_in)
+        self.diagonal = np.array([t[2] for t in tables], dtype=np.bool_)
+        c = [t[0].reshape(-1, n_in) for t in tables]
+        d = [t[1].reshape(-1, n_in, n_in) for t in tables]
+        self.c = np.ascontiguousarray(np.concatenate(c))
+        self.d = np.ascontiguousarray(np.concatenate(d))
+        pp, pv, vv = self.d[:, :dim, :dim], self.d[:, :dim, dim:], self.d[:, dim:, dim:]
+        # dpᵀ S_k dp, S_k the Schur complement of D_k's velocity block, is the smallest q over
+        # every velocity: a lower bound that lets a far field be skipped.
+        self.schur = np.ascontiguousarray(pp - pv @ np.linalg.solve(vv, np.swapaxes(pv, 1, 2)))
+        # For diagonal metrics the bound is one vector loop: centres and metrics by rows.
+        self.diag = np.ascontiguousarray(np.diagonal(self.d, axis1=1, axis2=2))
+        self.by_row = np.ascontiguousarray(np.vstack([self.c[:, :dim].T, self.diag[:, :dim].T]))
+
+
+def distances_reference(
+    model: LWPR, goal: Array, x: Array, v: Array, tempos: Array, cap: float = DISTANCE_CAP
+) -> Array:
+    """q at the best of the given tempos, by brute force over every receptive field (the
+    definition the compiled closed form is tested against), shape (m,)."""
+    c, d, _, norm_in = support_table(model)
+    best = np.full(len(x), cap)
+    for alpha in tempos:
+        z = np.hstack([x - goal, v / alpha]) / norm_in
+        dz = z[:, None, :] - c[None]
+        q = np.einsum("mki,kij,mkj->mk", dz, d, dz)
+        best = np.minimum(best, q.min(axis=1))
+    return best
+
+
+@njit(cache=True)
+def _distances(
+    x, v, goals, start, norm_in, c, d, dd, diagonal, by_row, schur, u_lo, u_hi, cap, last
+):  # pragma: no cover - compiled
+    """For every sample s and hypothesis h: min over h's fields k and u ∈ [u_lo, u_hi] of
+    |w0 + u w1|²_{D_k}, w0 = [(x − g_h)/n − c_p, −c_v], w1 = [0, v/n] — a quadratic
+    a + 2bu + gu² per field, minimised at u = −b/g (clipped).
+
+    Each hypothesis' fields are visited starting from the one nearest to its previous
+    sample (``last``, updated), and a field whose position-only bound is not below the
+    best so far is skipped: the same minimum, found sooner. Diagonal metrics (LWPR's
+    default) take O(N) per field, full ones O(N²)."""
+    m, dim = x.shape
+    n_in = 2 * dim
+    n_hyp = goals.shape[0]
+    out = np.empty((m, n_hyp))
+    w0 = np.empty(n_in)
+    w1 = np.zeros(n_in)
+    xn = np.empty(dim)
+    vn = np.empty(dim)
+    bounds = np.empty(c.shape[0])
+    for h in range(n_hyp):  # each hypothesis' fields stay in cache over the samples
+        for s in range(m):
+            lo, hi = start[h], start[h + 1]
+            best = cap
+            if hi == lo:
+                out[s, h] = best
+                continue
+            for i in range(dim):
+                xn[i] = (x[s, i] - goals[h, i]) / norm_in[h, i]
+                vn[i] = v[s, i] / norm_in[h, dim + i]
+            diag = diagonal[h]
+            if diag:  # a loop the compiler vectorises
+                for k in range(lo, hi):
+                    bounds[k] = 0.0
+                for i in range(dim):
+                    for k in range(lo, hi):
+                        e = xn[i] - by_row[i, k]
+                        bounds[k] += by_row[dim + i, k] * e * e
+            first = min(max(last[h], lo), hi - 1)
+            nearest = first
+            for t in range(hi - lo):
+                k = first + t if first + t < hi else first + t - (hi - lo)
+                if diag:
+                    bound = bounds[k]
+                    if bound >= best:
+                        continue
+                    for i in range(dim):
+                        w0[i] = xn[i] - c[k, i]
+                else:
+                    for i in range(dim):
+                        w0[i] = xn[i] - c[k, i]
+                    bound = 0.0
+                    for i in range(dim):
+                        for j in range(dim):
+                            bound += w0[i] * schur[k, i, j] * w0[j]
+                    if bound >= best:
+                        continue
+                for i in range(dim):
+                    w0[dim + i] = -c[k, dim + i]
+                    w1[dim + i] = vn[i]
+                a, b, g = 0.0, 0.0, 0.0
+                if diag:
+                    a = bound
+                    for i in range(dim, n_in):
+                        a += dd[k, i] * w0[i] * w0[i]
+                        b += dd[k, i] * w0[i] * w1[i]
+                        g += dd[k, i] * w1[i] * w1[i]
+                else:
+                    for i in range(n_in):
+                        d0, d1 = 0.0, 0.0
+                        for j in range(n_in):
+                            d0 += d[k, i, j] * w0[j]
+                            d1 += d[k, i, j] * w1[j]
+                        a += w0[i] * d0
+                        b += w1[i] * d0
+                        g += w1[i] * d1
+                u = u_lo
+                if g > 0.0:
+                    u = min(max(-b / g, u_lo), u_hi)
+                elif b < 0.0:
+                    u = u_hi
+                q = a + 2.0 * b * u + g * u * u
+                if q < best:
+                    best, nearest = q, k
+            last[h] = nearest
+            out[s, h] = max(best, 0.0)
+    return out

@@ -89,9 +89,6 @@ class RecognitionConfig:
     """μ: weight of the data-support term (:mod:`clp.data_support`: how far each observed
     state is from the receptive fields of the hypothesis' action) added to the
     error; 0 leaves it out."""
-    support_tempo_count: int = 9
-    """Tempos, log-spaced over ``tempo_range``, at which the support term compares the
-    observed velocity with the demonstrations' (the best one counts)."""
     keep_support: bool = False
     """Compute the support term and return it (``RecognitionResult.support``) even when
     μ is 0 (the tuning reads every μ off one run)."""
@@ -128,8 +125,6 @@ class RecognitionConfig:
             value = getattr(self, name)
             if value is not None and not 0 <= value < np.inf:
                 raise ValueError(f"{name} must be >= 0 and finite, got {value}")
-        if self.support_tempo_count < 1:
-            raise ValueError(f"support_tempo_count must be >= 1, got {self.support_tempo_count}")
         if not self.horizon_s > 0:
             raise ValueError(f"horizon_s must be > 0, got {self.horizon_s}")
         if not 0 <= self.onset_backdate <= 1:
@@ -154,11 +149,6 @@ class RecognitionConfig:
     def tempos(self) -> Array:
         """The bank of tempos α, shape (tempo_count,)."""
         return tempo_bank(*self.tempo_range, self.tempo_count)
-
-    @property
-    def support_tempos(self) -> Array:
-        """The tempos of the support term, shape (support_tempo_count,)."""
-        return tempo_bank(*self.tempo_range, self.support_tempo_count)
 
 
 DEFAULT_ERROR_TIME_CONSTANT = 0.002
@@ -418,7 +408,7 @@ class OnlineRecognizer:
             self._support = DataSupport(
                 [model_set.models[h.action].forcing_model for h in self.hypotheses],
                 np.stack([h.goal for h in self.hypotheses]),
-                self.config.support_tempos,
+                self.config.tempo_range,
             )
         horizon = self.config.horizon_s * model_set.time_scale
         self._n_horizon = int(np.ceil(horizon / model_set.primitive.dt))

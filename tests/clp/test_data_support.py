@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from clp.data_support import DISTANCE_CAP, DataSupport
+from clp.data_support import DISTANCE_CAP, DataSupport, distances_reference
 from clp.learning import support_table
 from clp.recognition import RecognitionConfig, recognize
 from tests.helpers import assert_close
@@ -29,7 +29,7 @@ def test_a_state_at_a_centre_is_supported_and_a_far_one_is_capped(small_model_se
     z = a_centre(model)
     d = ms.dims
     goal = np.array([0.3, -0.2, 0.1])[:d]
-    support = DataSupport([model], goal[None], np.array([1.0]))
+    support = DataSupport([model], goal[None], (1.0, 1.0))
     x = np.stack([goal + z[:d], goal + z[:d] + 100.0 * ms.length_scale])
     v = np.stack([z[d:], z[d:]])
     q = support.distances(x, v)
@@ -46,18 +46,37 @@ def test_the_best_tempo_brings_the_velocity_to_the_demonstrations(small_model_se
     z = a_centre(model)
     d = ms.dims
     x, v = z[None, :d], z[None, d:]
-    one = DataSupport([model], np.zeros((1, d)), np.array([1.0]))
-    bank = DataSupport([model], np.zeros((1, d)), np.array([0.5, 1.0, 2.0]))
+    one = DataSupport([model], np.zeros((1, d)), (1.0, 1.0))
+    bank = DataSupport([model], np.zeros((1, d)), (0.25, 4.0))
     assert one.distances(x, 2.0 * v)[0, 0] > 0  # twice as fast: off the centre at α = 1
-    assert bank.distances(x, 2.0 * v)[0, 0] == pytest.approx(0.0, abs=1e-12)  # α = 2 in A
+    assert bank.distances(x, 2.0 * v)[0, 0] == pytest.approx(0.0, abs=1e-9)  # α = 2 in range
+    assert bank.distances(x, 8.0 * v)[0, 0] > 0  # 8× is beyond the range
+
+
+def test_the_closed_form_is_the_best_tempo_of_a_fine_bank(small_model_set):
+    """The compiled minimum over u = 1/α per field equals brute force over many tempos."""
+    ms = small_model_set
+    rng = np.random.default_rng(0)
+    d = ms.dims
+    for action in ms.actions:
+        model = ms.models[action].forcing_model
+        goal = rng.normal(0, 0.1, d)
+        z = a_centre(model)
+        x = goal + z[:d] + rng.normal(0, 0.05, (40, d))
+        v = z[d:] * rng.uniform(0.2, 5, (40, 1)) + rng.normal(0, 0.05, (40, d))
+        fine = np.exp(np.linspace(np.log(0.25), np.log(4.0), 4001))
+        closed = DataSupport([model], goal[None], (0.25, 4.0)).distances(x, v)[:, 0]
+        brute = distances_reference(model, goal, x, v, fine)
+        assert np.all(closed <= brute + 1e-9)  # the continuous minimum is never above
+        assert_close(closed, brute, atol=1e-3 * DISTANCE_CAP)
 
 
 def test_bad_arguments_are_refused(small_model_set):
     model = small_model_set.models[small_model_set.actions[0]].forcing_model
     with pytest.raises(ValueError, match="goals"):
-        DataSupport([model], np.zeros((2, 3)), np.array([1.0]))
-    with pytest.raises(ValueError, match="tempos"):
-        DataSupport([model], np.zeros((1, 3)), np.array([0.0, 1.0]))
+        DataSupport([model], np.zeros((2, 3)), (1.0, 1.0))
+    with pytest.raises(ValueError, match="tempo_range"):
+        DataSupport([model], np.zeros((1, 3)), (0.0, 1.0))
     with pytest.raises(ValueError, match="support_weight"):
         RecognitionConfig(support_weight=-0.1)
 
