@@ -81,12 +81,15 @@ def test_sessions_are_bounded(client):
 
 
 def test_idle_sessions_are_closed(make_client):
-    c = make_client(idle_timeout_s=0.2)
+    c = make_client(idle_timeout_s=1.0)
     sid = c.post("/api/sessions", json={}).json()["id"]
     manager = c.app.state.clp.sessions
     session = manager.get(sid)
+    c.get(f"/api/sessions/{sid}")  # activity: idle from now (a 1-s margin on a slow host)
+    assert session.idle_s < 0.5
     assert manager.reap() == []
-    time.sleep(0.3)
+    while session.idle_s <= 1.0:
+        time.sleep(0.05)
     assert manager.reap() == [sid]
     assert c.get(f"/api/sessions/{sid}").status_code == 404
     assert session.closed and not session.alive
