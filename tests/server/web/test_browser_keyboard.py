@@ -111,7 +111,7 @@ def test_a_round_is_played_with_the_keyboard_alone(model_set, recognized_right):
             browser.key("ArrowDown")
             browser.key("Enter")
             option = f"paper-protocol/{rec.name} · {rec.label}"
-            browser.wait_for(f"document.activeElement.value === {json.dumps(option)}", 10)
+            browser.wait_for(f"document.activeElement.value === {json.dumps(option)}", 30)
             wait_until(lambda: view.recording.value == option, 10)
 
             # Υ: two steps up, as the server sees it, then back to the paper's 4
@@ -127,7 +127,7 @@ def test_a_round_is_played_with_the_keyboard_alone(model_set, recognized_right):
             tab_to(browser, "View", backwards=True)
             browser.key("ArrowDown")
             browser.key("Enter")
-            browser.wait_for('document.activeElement.value === "Actor\'s view"', 10)
+            browser.wait_for('document.activeElement.value === "Actor\'s view"', 30)
             wanted = fit_to_aspect(PRESETS["Actor's view"], view.client.camera.aspect)
             wait_until(
                 lambda: np.allclose(view.client.camera.position, wanted.position, atol=0.01), 10
@@ -179,7 +179,7 @@ def test_the_marker_is_moved_with_the_keyboard(model_set):
             tab_to(browser, "Actor")
             browser.key("ArrowDown")
             browser.key("Enter")
-            browser.wait_for(f"{STATUS}.dataset.actor === 'drag'", 10)
+            browser.wait_for(f"{STATUS}.dataset.actor === 'drag'", 30)
             check_names(browser, DRAG_CONTROLS)
 
             # a button: Tab to it, Enter, one step

@@ -123,7 +123,9 @@ def test_a_client_that_never_reads_is_disconnected_and_its_session_closed(live):
     sid = httpx.post(f"{live.url}api/sessions", json={}, timeout=120).json()["id"]
     sock = socket.create_connection(("127.0.0.1", live.settings.port))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    with connect(f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws", sock=sock) as ws:
+    # No keepalive pings of our own: under load they time out before the server closes us.
+    url = f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws"
+    with connect(url, sock=sock, ping_interval=None) as ws:
         bad = json.dumps({"type": "warp", "padding": "x" * 2000})  # each answered by an error
         deadline = time.monotonic() + 60
         while httpx.get(f"{live.url}api/sessions/{sid}").status_code == 200:
