@@ -10,8 +10,12 @@ import time
 
 import httpx
 import pytest
+from websockets.client import ClientProtocol
 from websockets.exceptions import ConnectionClosed, InvalidStatus
+from websockets.frames import Frame, Opcode
+from websockets.http11 import Response
 from websockets.sync.client import connect
+from websockets.uri import parse_uri
 
 from server.game.events import Error, GameState, Ready
 from server.settings import Settings
@@ -119,25 +123,54 @@ def test_refusals_are_close_codes_after_the_handshake(live):
         connect(f"ws://127.0.0.1:{live.settings.port}/api/nothing/ws").close()
 
 
+def _open_without_reading(port: int, path: str) -> tuple[socket.socket, ClientProtocol]:
+    """A socket with a 4-KiB receive buffer, past the handshake, and its sans-I/O protocol.
+
+    No thread reads it (the sync client's reader thread would keep reading into its
+    queue): from here on, nothing is read until the test says so.
+    """
+    sock = socket.create_connection(("127.0.0.1", port))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    sock.settimeout(30)
+    protocol = ClientProtocol(parse_uri(f"ws://127.0.0.1:{port}{path}"))
+    protocol.send_request(protocol.connect())
+    sock.sendall(b"".join(protocol.data_to_send()))
+    while not any(isinstance(e, Response) for e in protocol.events_received()):
+        protocol.receive_data(sock.recv(4096))
+    assert protocol.handshake_exc is None
+    return sock, protocol
+
+
 def test_a_client_that_never_reads_is_disconnected_and_its_session_closed(live):
     sid = httpx.post(f"{live.url}api/sessions", json={}, timeout=120).json()["id"]
-    sock = socket.create_connection(("127.0.0.1", live.settings.port))
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    # No keepalive pings of our own: under load they time out before the server closes us.
-    url = f"ws://127.0.0.1:{live.settings.port}/api/sessions/{sid}/ws"
-    with connect(url, sock=sock, ping_interval=None) as ws:
-        bad = json.dumps({"type": "warp", "padding": "x" * 2000})  # each answered by an error
-        deadline = time.monotonic() + 60
-        while httpx.get(f"{live.url}api/sessions/{sid}").status_code == 200:
-            assert time.monotonic() < deadline, "the server kept a client that never reads"
-            try:
-                for _ in range(200):
-                    ws.send(bad)
-            except ConnectionClosed:
-                break
-        with pytest.raises(ConnectionClosed) as closed:  # what was sent, then the close
-            while True:
-                ws.recv(timeout=10)
-    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
-    assert "not reading" in closed.value.rcvd.reason
+    sock, protocol = _open_without_reading(live.settings.port, f"/api/sessions/{sid}/ws")
+    bad = json.dumps({"type": "warp", "padding": "x" * 200}).encode()  # each answered by an error
+    deadline = time.monotonic() + 60
+    with sock:
+        try:
+            while httpx.get(f"{live.url}api/sessions/{sid}").status_code == 200:
+                assert time.monotonic() < deadline, "the server kept a client that never reads"
+                for _ in range(50):
+                    protocol.send_text(bad)
+                sock.sendall(b"".join(protocol.data_to_send()))
+        except OSError:  # the server stopped reading us (timeout) or dropped us (reset)
+            pass
+        assert httpx.get(f"{live.url}api/sessions/{sid}").status_code == 404
+        # Now read: what the server had buffered, then the end of the connection. A close
+        # frame, when there was room for it, says why; a socket reset is an end too.
+        ended = False
+        try:
+            while data := sock.recv(65536):
+                protocol.receive_data(data)
+            ended = True
+        except ConnectionResetError:
+            ended = True
+        except TimeoutError:
+            pass
+    assert ended, "the server kept the connection of a client that never read"
+    events = protocol.events_received()
+    assert all(isinstance(e, Frame) and e.opcode in (Opcode.TEXT, Opcode.CLOSE) for e in events)
+    if protocol.close_rcvd is not None:
+        assert protocol.close_rcvd.code == 1008
+        assert "not reading" in protocol.close_rcvd.reason
     assert httpx.get(f"{live.url}api/health").json()["sessions"] == 0
