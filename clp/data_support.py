@@ -31,6 +31,7 @@ only the observation so far: the term is causal and skips occluded samples.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -73,7 +74,7 @@ class DataSupport:
             raise ValueError(f"tempo_range must be 0 < low <= high, got {tempo_range}")
         if not cap > 0:
             raise ValueError(f"cap must be > 0, got {cap}")
-        self._fields = _Fields([support_table(m) for m in models], goals.shape[1])
+        self._fields = _fields(tuple(models), tuple(m.n_data for m in models), goals.shape[1])
         self._goals = np.ascontiguousarray(goals)
         self._u = (1.0 / high, 1.0 / low)
         self._cap = float(cap)
@@ -91,6 +92,13 @@ class DataSupport:
     def increments(self, x: Array, v: Array, weights: Array) -> Array:
         """s of every sample and hypothesis: weights (m,) times half the capped distance."""
         return np.asarray(weights, dtype=float)[:, None] * 0.5 * self.distances(x, v)
+
+
+@functools.lru_cache(maxsize=32)
+def _fields(models: tuple[LWPR, ...], n_data: tuple[int, ...], dim: int) -> _Fields:
+    """The hypotheses' tables, cached per models and their sample counts (a model that
+    learns more gets new ones): recognizers over the same model set share them."""
+    return _Fields([support_table(m) for m in models], dim)
 
 
 class _Fields:

@@ -145,3 +145,22 @@ def test_an_observation_that_ends_at_its_onset_adds_nothing(small_dataset, small
     cut = recognize(ms, rec.t[: j + 1], rec.wrist[: j + 1], objs, config)
     assert cut.onset_time == whole.onset_time
     assert_close(cut.support, np.zeros_like(cut.support))
+
+
+def test_a_model_that_learns_more_is_measured_against_its_new_fields(small_model_set):
+    """The tables are shared between recognizers, but never stale: a model trained on a
+    state far from its fields supports that state afterwards."""
+    ms = small_model_set
+    model = ms.models[ms.actions[0]].forcing_model.copy()
+    d = ms.dims
+    z = a_centre(model)
+    far = z + 50.0 * np.asarray(model.config.norm_in)  # far from every field
+    goal = np.zeros((1, d))
+    before = DataSupport([model], goal, (1.0, 1.0)).distances(far[None, :d], far[None, d:])
+    assert before[0, 0] == DISTANCE_CAP
+    again = DataSupport([model], goal, (1.0, 1.0)).distances(far[None, :d], far[None, d:])
+    assert again[0, 0] == DISTANCE_CAP
+    for _ in range(20):
+        model.update(far, np.zeros(len(model.predict(far))))
+    after = DataSupport([model], goal, (1.0, 1.0)).distances(far[None, :d], far[None, d:])
+    assert after[0, 0] < 1.0
