@@ -381,6 +381,23 @@ class RecognitionWorkers:
             logger.warning("a recognition worker stopped (exit code %s): replacing it", code)
             self._replace(worker)
 
+    def _watch(self, worker: _Worker, future: asyncio.Future[tuple[int, bytes]]) -> None:
+        """Replace the worker once it has been on this abandoned request for ``timeout_s``.
+
+        The request's own deadline may have run out first (it waited for a worker, or
+        behind others in this one): it is checked again when it could be stuck.
+        """
+        if self._closed or worker not in self._ready or future not in worker.pending:
+            return  # answered (and dropped), or the worker is already gone
+        if worker.stuck_on(future, self.timeout_s):
+            self._replace(worker)
+            return
+        loop = asyncio.get_running_loop()
+        delay = self.timeout_s
+        if worker.pending[0] is future:
+            delay -= loop.time() - worker.busy_since
+        loop.call_later(max(delay, 0.0) + 0.01, self._watch, worker, future)
+
     def _add(self, worker: _Worker) -> None:
         self._ready.append(worker)
         self._available.set()
@@ -441,8 +458,7 @@ class RecognitionWorkers:
                 # the worker's reply, when it comes, dropped.
                 return await asyncio.wait_for(future, max(deadline - loop.time(), 0.0))
             except TimeoutError:
-                if worker.stuck_on(future, self.timeout_s):
-                    self._replace(worker)
+                self._watch(worker, future)
                 return late
             except OSError as e:  # the worker died with this request (see _serve)
                 return 503, _error(f"{e}; retry")
