@@ -85,8 +85,8 @@ class DataSupport:
         f = self._fields
         return _distances(
             np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(v, dtype=float),
-            self._goals, f.start, f.norm_in, f.c, f.d, f.diag, f.diagonal, f.by_row, f.schur,
-            *self._u, self._cap, self._last,
+            self._goals, f.norm_in, f.c, f.d, f.diag, f.diagonal, f.leaf_start, f.leaf_rows,
+            f.box, f.schur, *self._u, self._cap, self._last,
         )  # fmt: skip
 
     def increments(self, x: Array, v: Array, weights: Array) -> Array:
@@ -103,25 +103,68 @@ def _fields(models: tuple[LWPR, ...], n_data: tuple[int, ...], dim: int) -> _Fie
 
 class _Fields:
     """Every hypothesis' trustworthy receptive fields, one after another (hypothesis i owns
-    rows start[i]:start[i + 1]), in the layouts the compiled search reads."""
+    rows start[i]:start[i + 1]), grouped into leaves of nearby centres (hypothesis i owns
+    leaves leaf_start[i]:leaf_start[i + 1], leaf l rows leaf_rows[l]:leaf_rows[l + 1]), in
+    the layouts the compiled search reads."""
 
     def __init__(self, tables: Sequence[tuple[Array, Array, bool, Array]], dim: int) -> None:
         n_in = 2 * dim
-        sizes = [len(c) for c, _, _, _ in tables]
-        self.start = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        self.norm_in = np.ascontiguousarray([t[3] for t in tables], dtype=float).reshape(-1, n_in)
         self.diagonal = np.array([t[2] for t in tables], dtype=np.bool_)
-        c = [t[0].reshape(-1, n_in) for t in tables]
-        d = [t[1].reshape(-1, n_in, n_in) for t in tables]
-        self.c = np.ascontiguousarray(np.concatenate(c))
-        self.d = np.ascontiguousarray(np.concatenate(d))
+        self.norm_in = np.ascontiguousarray([t[3] for t in tables], dtype=float).reshape(-1, n_in)
+        cs: list[Array] = []
+        ds: list[Array] = []
+        rows, leaf_start = [0], [0]
+        for c, d, _, _ in tables:
+            c, d = c.reshape(-1, n_in), d.reshape(-1, n_in, n_in)
+            leaves = _leaves(c[:, :dim], np.arange(len(c)))
+            cs += [c[group] for group in leaves]
+            ds += [d[group] for group in leaves]
+            for group in leaves:
+                rows.append(rows[-1] + len(group))
+            leaf_start.append(leaf_start[-1] + len(leaves))
+        self.c = np.ascontiguousarray(np.concatenate(cs)) if cs else np.zeros((0, n_in))
+        self.d = np.ascontiguousarray(np.concatenate(ds)) if ds else np.zeros((0, n_in, n_in))
+        self.leaf_rows = np.asarray(rows, dtype=np.int64)
+        self.leaf_start = np.asarray(leaf_start, dtype=np.int64)
+        self.start = self.leaf_rows[self.leaf_start]
+        self.diag = np.ascontiguousarray(np.diagonal(self.d, axis1=1, axis2=2))
+        # A leaf's box of centre positions and its smallest metric weights: for diagonal
+        # metrics Σ_i min D_ii · (distance to the box along i)² bounds every field's q.
+        n_leaves = len(rows) - 1
+        self.box = np.zeros((n_leaves, 3, dim))  # low, high, smallest weight
+        for leaf in range(n_leaves):
+            r = slice(rows[leaf], rows[leaf + 1])
+            self.box[leaf, 0] = self.c[r, :dim].min(axis=0)
+            self.box[leaf, 1] = self.c[r, :dim].max(axis=0)
+            self.box[leaf, 2] = self.diag[r, :dim].min(axis=0)
+        for h, diagonal in enumerate(self.diagonal):
+            if not diagonal:  # the box bound holds for diagonal metrics only
+                self.box[leaf_start[h] : leaf_start[h + 1], 2] = 0.0
         pp, pv, vv = self.d[:, :dim, :dim], self.d[:, :dim, dim:], self.d[:, dim:, dim:]
         # dpᵀ S_k dp, S_k the Schur complement of D_k's velocity block, is the smallest q over
-        # every velocity: a lower bound that lets a far field be skipped.
-        self.schur = np.ascontiguousarray(pp - pv @ np.linalg.solve(vv, np.swapaxes(pv, 1, 2)))
-        # For diagonal metrics the bound is one vector loop: centres and metrics by rows.
-        self.diag = np.ascontiguousarray(np.diagonal(self.d, axis1=1, axis2=2))
-        self.by_row = np.ascontiguousarray(np.vstack([self.c[:, :dim].T, self.diag[:, :dim].T]))
+        # every velocity: a lower bound that lets a far field be skipped (full metrics).
+        self.schur = np.zeros_like(pp)
+        full = ~np.repeat(self.diagonal, np.diff(self.start))
+        if full.any():
+            self.schur[full] = pp[full] - pv[full] @ np.linalg.solve(
+                vv[full], np.swapaxes(pv[full], 1, 2)
+            )
+        self.schur = np.ascontiguousarray(self.schur)
+
+
+#: Fields per leaf at most: a leaf is split at the median of its widest axis until then.
+LEAF_SIZE = 12
+
+
+def _leaves(positions: Array, rows: NDArray[np.int64]) -> list[NDArray[np.int64]]:
+    """``rows`` split into groups of nearby centres (a k-d split), at most LEAF_SIZE each."""
+    if len(rows) <= LEAF_SIZE:
+        return [rows] if len(rows) else []
+    p = positions[rows]
+    axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+    order = rows[np.argsort(p[:, axis], kind="stable")]
+    half = len(order) // 2
+    return _leaves(positions, order[:half]) + _leaves(positions, order[half:])
 
 
 def distances_reference(
@@ -141,16 +184,31 @@ def distances_reference(
 
 @njit(cache=True)
 def _distances(
-    x, v, goals, start, norm_in, c, d, dd, diagonal, by_row, schur, u_lo, u_hi, cap, last
+    x,
+    v,
+    goals,
+    norm_in,
+    c,
+    d,
+    dd,
+    diagonal,
+    leaf_start,
+    leaf_rows,
+    box,
+    schur,
+    u_lo,
+    u_hi,
+    cap,
+    last,
 ):  # pragma: no cover - compiled
     """For every sample s and hypothesis h: min over h's fields k and u ∈ [u_lo, u_hi] of
     |w0 + u w1|²_{D_k}, w0 = [(x − g_h)/n − c_p, −c_v], w1 = [0, v/n] — a quadratic
     a + 2bu + gu² per field, minimised at u = −b/g (clipped).
 
-    Each hypothesis' fields are visited starting from the one nearest to its previous
-    sample (``last``, updated), and a field whose position-only bound is not below the
-    best so far is skipped: the same minimum, found sooner. Diagonal metrics (LWPR's
-    default) take O(N) per field, full ones O(N²)."""
+    The field nearest to the hypothesis' previous sample (``last``, updated) is measured
+    first; then a leaf whose box bound is not below the best so far is skipped whole, and
+    a field whose position-only bound is not below it is skipped: the same minimum,
+    found sooner. Diagonal metrics (LWPR's default) take O(N) per field, full ones O(N²)."""
     m, dim = x.shape
     n_in = 2 * dim
     n_hyp = goals.shape[0]
@@ -158,72 +216,69 @@ def _distances(
     w0 = np.empty(n_in)
     w1 = np.zeros(n_in)
     xn = np.empty(dim)
-    vn = np.empty(dim)
-    bounds = np.empty(c.shape[0])
     for h in range(n_hyp):  # each hypothesis' fields stay in cache over the samples
+        lo, hi = leaf_rows[leaf_start[h]], leaf_rows[leaf_start[h + 1]]
+        diag = diagonal[h]
         for s in range(m):
-            lo, hi = start[h], start[h + 1]
             best = cap
             if hi == lo:
                 out[s, h] = best
                 continue
             for i in range(dim):
                 xn[i] = (x[s, i] - goals[h, i]) / norm_in[h, i]
-                vn[i] = v[s, i] / norm_in[h, dim + i]
-            diag = diagonal[h]
-            if diag:  # a loop the compiler vectorises
-                for k in range(lo, hi):
-                    bounds[k] = 0.0
-                for i in range(dim):
-                    for k in range(lo, hi):
-                        e = xn[i] - by_row[i, k]
-                        bounds[k] += by_row[dim + i, k] * e * e
+                w1[dim + i] = v[s, i] / norm_in[h, dim + i]
             first = min(max(last[h], lo), hi - 1)
             nearest = first
-            for t in range(hi - lo):
-                k = first + t if first + t < hi else first + t - (hi - lo)
-                if diag:
-                    bound = bounds[k]
+            for leaf in range(leaf_start[h] - 1, leaf_start[h + 1]):
+                if leaf < leaf_start[h]:  # the previous nearest field alone, first
+                    k_lo, k_hi = first, first + 1
+                else:
+                    bound = 0.0
+                    for i in range(dim):
+                        gap = max(box[leaf, 0, i] - xn[i], xn[i] - box[leaf, 1, i], 0.0)
+                        bound += box[leaf, 2, i] * gap * gap
                     if bound >= best:
                         continue
-                    for i in range(dim):
-                        w0[i] = xn[i] - c[k, i]
-                else:
+                    k_lo, k_hi = leaf_rows[leaf], leaf_rows[leaf + 1]
+                for k in range(k_lo, k_hi):
                     for i in range(dim):
                         w0[i] = xn[i] - c[k, i]
                     bound = 0.0
-                    for i in range(dim):
-                        for j in range(dim):
-                            bound += w0[i] * schur[k, i, j] * w0[j]
+                    if diag:
+                        for i in range(dim):
+                            bound += dd[k, i] * w0[i] * w0[i]
+                    else:
+                        for i in range(dim):
+                            for j in range(dim):
+                                bound += w0[i] * schur[k, i, j] * w0[j]
                     if bound >= best:
                         continue
-                for i in range(dim):
-                    w0[dim + i] = -c[k, dim + i]
-                    w1[dim + i] = vn[i]
-                a, b, g = 0.0, 0.0, 0.0
-                if diag:
-                    a = bound
-                    for i in range(dim, n_in):
-                        a += dd[k, i] * w0[i] * w0[i]
-                        b += dd[k, i] * w0[i] * w1[i]
-                        g += dd[k, i] * w1[i] * w1[i]
-                else:
-                    for i in range(n_in):
-                        d0, d1 = 0.0, 0.0
-                        for j in range(n_in):
-                            d0 += d[k, i, j] * w0[j]
-                            d1 += d[k, i, j] * w1[j]
-                        a += w0[i] * d0
-                        b += w1[i] * d0
-                        g += w1[i] * d1
-                u = u_lo
-                if g > 0.0:
-                    u = min(max(-b / g, u_lo), u_hi)
-                elif b < 0.0:
-                    u = u_hi
-                q = a + 2.0 * b * u + g * u * u
-                if q < best:
-                    best, nearest = q, k
+                    for i in range(dim):
+                        w0[dim + i] = -c[k, dim + i]
+                    a, b, g = 0.0, 0.0, 0.0
+                    if diag:
+                        a = bound
+                        for i in range(dim, n_in):
+                            a += dd[k, i] * w0[i] * w0[i]
+                            b += dd[k, i] * w0[i] * w1[i]
+                            g += dd[k, i] * w1[i] * w1[i]
+                    else:
+                        for i in range(n_in):
+                            d0, d1 = 0.0, 0.0
+                            for j in range(n_in):
+                                d0 += d[k, i, j] * w0[j]
+                                d1 += d[k, i, j] * w1[j]
+                            a += w0[i] * d0
+                            b += w1[i] * d0
+                            g += w1[i] * d1
+                    u = u_lo
+                    if g > 0.0:
+                        u = min(max(-b / g, u_lo), u_hi)
+                    elif b < 0.0:
+                        u = u_hi
+                    q = a + 2.0 * b * u + g * u * u
+                    if q < best:
+                        best, nearest = q, k
             last[h] = nearest
             out[s, h] = max(best, 0.0)
     return out

@@ -164,3 +164,34 @@ def test_a_model_that_learns_more_is_measured_against_its_new_fields(small_model
         model.update(far, np.zeros(len(model.predict(far))))
     after = DataSupport([model], goal, (1.0, 1.0)).distances(far[None, :d], far[None, d:])
     assert after[0, 0] < 1.0
+
+
+def test_the_pruned_search_finds_the_minimum_over_every_field(small_model_set):
+    """Skipping leaves and fields by their bounds loses nothing: the same q as the closed
+    form over every field, exhaustively, along a path that wanders far and back."""
+    ms = small_model_set
+    rng = np.random.default_rng(1)
+    d = ms.dims
+    u_lo, u_hi = 1 / 4.0, 1 / 0.25
+    for action in ms.actions:
+        model = ms.models[action].forcing_model
+        c, dm, _, norm_in = support_table(model)
+        goal = rng.normal(0, 0.1, d)
+        near = c[rng.integers(0, len(c), 100)] * norm_in  # at fields' centres, in z
+        near = near + rng.normal(0, 0.05, near.shape) * norm_in
+        walk = near[-1] + np.cumsum(rng.normal(0, 0.5, (100, 2 * d)) * norm_in, axis=0)
+        path = np.vstack([near, walk, near[::-1]])  # near the fields, far away, and back
+        x, v = goal + path[:, :d], path[:, d:]
+        pruned = DataSupport([model], goal[None], (0.25, 4.0)).distances(x, v)[:, 0]
+        w0 = np.hstack([(x - goal) / norm_in[:d], np.zeros_like(v)])[:, None] - c[None]
+        w0[..., d:] = -c[None, :, d:]
+        w1 = np.hstack([np.zeros_like(x), v / norm_in[d:]])[:, None, :]
+        a = np.einsum("mki,kij,mkj->mk", w0, dm, w0)
+        b = np.einsum("mki,kij,mkj->mk", np.broadcast_to(w1, w0.shape), dm, w0)
+        g = np.einsum(
+            "mki,kij,mkj->mk", np.broadcast_to(w1, w0.shape), dm, np.broadcast_to(w1, w0.shape)
+        )
+        u = np.clip(np.divide(-b, g, out=np.full_like(b, u_lo), where=g > 0), u_lo, u_hi)
+        exhaustive = np.minimum((a + 2 * b * u + g * u * u).min(axis=1), DISTANCE_CAP)
+        assert (pruned == DISTANCE_CAP).any() and (pruned < 1).any()  # both regimes visited
+        assert_close(pruned, np.maximum(exhaustive, 0.0), atol=1e-9)
