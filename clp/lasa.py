@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -40,6 +40,7 @@ from clp.primitive import PrimitiveConfig, rollout
 from clp.recognition import RecognitionConfig, hypothesis_labels
 from clp.recordings import Dataset, Recording, format_label
 from clp.sweeps import METHODS, Job, Recognizers, prefix_accuracy, run_jobs
+from clp.tuning import TuningConfig, apply_tuning, tune
 
 Array = NDArray[np.float64]
 
@@ -327,7 +328,13 @@ class LasaConfig:
         "WShape",
     )
     """Shapes drawn in the rollouts figure."""
-    training: TrainingConfig = field(default_factory=lasa_training_config)
+    training: TrainingConfig | None = None
+    """How each fold's CLPs are learned. None (the default): as ``clp train`` learns them,
+    the configuration derived from the fold's training demonstrations and the
+    recognizers' defaults tuned on them (:func:`clp.tuning.tune`); nothing is set for
+    LASA. :func:`lasa_training_config` is the hand-set comparison (``--hand-set``)."""
+    tune: bool = True
+    """With ``training`` None: tune the recognizers' defaults on each fold's training split."""
 
     def __post_init__(self) -> None:
         if self.stride < 1:
@@ -402,9 +409,15 @@ def run_fold(
     times: dict[str, float] = {}
     t0 = time.perf_counter()
     dataset = fold_dataset(demos, test_index, config.stride, name=f"lasa-fold{test_index}")
-    model_set = train_model_set(dataset, config.training, seed=config.seed, workers=workers)
+    training = config.training or TrainingConfig()
+    tuned = None
+    if config.training is None and config.tune:  # only the fold's training split is read
+        tuned = tune(dataset, training, TuningConfig(seed=config.seed), workers)
+    model_set = train_model_set(dataset, training, seed=config.seed, workers=workers)
     train = dataset.train()
     test = dataset.test()
+    if tuned is not None:
+        model_set = apply_tuning(model_set, train, tuned)
     dmps = train_dmp(model_set, train)
     dtw = train_dtw(model_set, train)
     times["train"] = time.perf_counter() - t0
@@ -435,6 +448,17 @@ def run_fold(
         "train_actions": [r.action for r in train],
         "reproductions": held_out,
         "onset_speed": model_set.onset_speed,
+        "setup": {
+            "K": model_set.primitive.K,
+            "D": model_set.primitive.D,
+            "time_scale": model_set.time_scale,
+            "onset_speed": model_set.onset_speed,
+            "causal_window_s": model_set.smoothing.causal_window_s,
+            "kappa": model_set.error_path_constant,
+            "velocity_weight": model_set.velocity_weight,
+            "support_weight": model_set.support_weight,
+            "tau": model_set.error_time_constant,
+        },
         "times": times,
     }
 
@@ -472,10 +496,13 @@ def run_benchmark(
     times: dict[str, float] = {}
     labels: list[str] = []
     onset_speed = 0.0
+    setups: dict[str, dict[str, Any]] = {}
+    fold: dict[str, Any] = {}
     for k in config.folds:
         fold = run_fold(demos, k, config, workers)
         labels = fold["labels"]
         onset_speed = fold["onset_speed"]
+        setups[str(k)] = fold["setup"]
         for m in METHODS:
             traces[m] += fold["traces"][m]
         for split, by_method in fold["generation"].items():
@@ -504,9 +531,13 @@ def run_benchmark(
             "folds": list(config.folds),
             "fractions_observed": list(config.fractions_observed),
             "threshold": config.threshold,
-            "K": config.training.primitive.K,
-            "D": config.training.primitive.D,
+            "training": "hand-set"
+            if config.training is not None
+            else ("derived and tuned per fold" if config.tune else "derived per fold"),
+            "K": fold["setup"]["K"],
+            "D": fold["setup"]["D"],
             "onset_speed": onset_speed,
+            "folds_setup": setups,
         },
         "shapes": list(SHAPES),
         "single_pattern": list(SINGLE_PATTERN),

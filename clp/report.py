@@ -1109,17 +1109,44 @@ def lasa_markdown(rep: dict, command: str = "") -> str:
         if cfg["stride"] == 1
         else f"every {ordinal(cfg['stride'])} of the 1000 samples"
     )
-    lines = [
-        "# LASA handwriting benchmark",
-        "",
+    folds = (
         f"Leave-one-out over folds {cfg['folds']} (6 demonstrations per shape trained, the 7th "
-        f"tested), {samples}, CLP K = {cfg['K']:g} /s², "
-        f"D = {cfg['D']:g} /s, onset speed {cfg['onset_speed']:g} m/s. "
-        f"{rep['times']['total']:.0f} s.",
-        "",
-    ]
+        f"tested), {samples}"
+    )
+    setups = cfg.get("folds_setup") or {}
+    if cfg.get("training", "hand-set") == "hand-set" or not setups:
+        setup = (
+            f"CLP hand-set (`clp.lasa.lasa_training_config`): K = {cfg['K']:g} /s², "
+            f"D = {cfg['D']:g} /s, onset speed {cfg['onset_speed']:g} m/s"
+        )
+    else:
+        setup = (
+            f"CLP learned as `clp train` learns it, nothing set for LASA: {cfg['training']} "
+            "on the fold's training split (below)"
+        )
+    total = rep["times"]["total"]
+    lines = ["# LASA handwriting benchmark", "", f"{folds}, {setup}. {total:.0f} s.", ""]
     if command:
         lines += ["```sh", command, "```", ""]
+    if cfg.get("training", "hand-set") != "hand-set" and setups:
+        keys = (
+            "time_scale",
+            "K",
+            "D",
+            "onset_speed",
+            "causal_window_s",
+            "kappa",
+            "velocity_weight",
+            "support_weight",
+            "tau",
+        )
+        header = ["fold", "time scale", "K /s²", "D /s", "onset m/s", "window s", "κ", "c", "μ"]
+        rows = [
+            [k, *("—" if v.get(key) is None else f"{v[key]:.4g}" for key in keys)]
+            for k, v in setups.items()
+        ]
+        lines += _table([*header, "τ s"], rows)
+        lines += [""]
     lines += ["## Recognition", "", "![accuracy](lasa_accuracy.png)", ""]
     pct = [f"{round(100 * p)}%" for p in cfg["fractions_observed"]]
     for key, title in (("single", "26 single-pattern shapes"), ("all", "all 30 shapes")):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -133,3 +135,35 @@ def test_the_plain_split_tests_the_chosen_demonstrations(tmp_path, two_shapes):
     exported = read_dataset(tmp_path / "lasa")
     assert len(exported.test()) == 30 and len(exported.train()) == 180
     assert main(["lasa-export", str(tmp_path / "bad"), "--test", "7"]) == 1
+
+
+def test_a_fold_is_learned_as_clp_train_learns_it(two_shapes):
+    """No LASA setting: the time scale is derived from the fold's demonstrations (LASA's
+    shapes last several seconds), and the fold's setup is recorded."""
+    from clp.lasa import run_fold
+
+    config = LasaConfig(stride=20, tune=False, fractions_observed=(0.5, 1.0))
+    assert config.training is None
+    fold = run_fold(two_shapes, 0, config)
+    setup = fold["setup"]
+    assert setup["time_scale"] > 2  # derived: 2–8-s shapes against a 1-s reach
+    assert setup["K"] < TrainingConfig().primitive.K  # the spring slowed by it
+    assert set(fold["traces"]) and all(len(t) == 2 for t in fold["traces"].values())
+    hand = run_fold(two_shapes, 0, LasaConfig(stride=20, training=lasa_training_config()))
+    assert hand["setup"]["time_scale"] == 1.0 and hand["setup"]["K"] == 4.0
+
+
+def test_the_report_names_how_each_fold_was_learned(two_shapes):
+    """Derived folds are reported with their setup table; hand-set ones say so."""
+    from clp.lasa import run_benchmark
+    from clp.report import lasa_markdown
+
+    config = LasaConfig(folds=(0,), stride=20, tune=False, fractions_observed=(1.0,))
+    derived, _ = run_benchmark(two_shapes, config)
+    setup = derived["config"]["folds_setup"]["0"]
+    text = lasa_markdown(derived)
+    assert "nothing set for LASA: derived per fold" in text
+    assert f"| 0 | {setup['time_scale']:.4g} | {setup['K']:.4g} |" in text
+    hand, _ = run_benchmark(two_shapes, replace(config, training=lasa_training_config()))
+    text = lasa_markdown(hand)
+    assert "CLP hand-set" in text and "K = 4 /s²" in text and "| fold |" not in text
